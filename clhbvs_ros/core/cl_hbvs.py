@@ -1,0 +1,234 @@
+"""The CL-HBVS torque controller: control law (25) and composite learning law (30).
+
+One :class:`CLHBVSController` owns the estimate ``b_x_hat`` of the feature point Q
+(world frame {B}, metres) and the learning memory. Each control tick needs the joint
+state, the robot kinematics at that state and the latest visual measurement:
+
+* ``p``: homogeneous pixel ``[u, v, 1]`` of Q in the current image [px];
+* ``R_tilde``: rotation ``c_R_cr`` from homography decomposition;
+* ``alpha``: depth ratio ``z_r / z`` of Q.
+
+``kappa = 0`` gives the Ad-HBVS baseline of the paper (no prediction-error term).
+"""
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+
+from .geometry import depth, K_c, L_omega, learning_regressor, rotation_error
+from .learning import CompositeLearningMemory
+
+
+def _cross(a, b):
+    (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+@dataclass
+class Gains:
+    """Gains of eqs. (25) and (30), paper values by default (Section IV).
+
+    Attributes
+    ----------
+    K_d : (n,) joint damping [N m s / rad].
+    K_p : (3,) gains on e_v = [u~, v~, -ln(alpha)].
+    K_omega : (3,) gains on e_omega.
+    Gamma : (3,) learning rates.
+    kappa : weight of the prediction error (0: Ad-HBVS).
+    rho : regularisation threshold of eq. (31).
+    T_e : freezing time of Psi_e [s].
+    tau_d : window of Psi_o [s].
+
+    """
+
+    K_d: np.ndarray = field(default_factory=lambda: np.array([22, 20, 22, 20, 5, 5, 4.0]))
+    K_p: np.ndarray = field(default_factory=lambda: np.array([2.6e-4, 2.6e-4, 60.0]))
+    K_omega: np.ndarray = field(default_factory=lambda: np.full(3, 25.0))
+    Gamma: np.ndarray = field(default_factory=lambda: np.full(3, 0.3))
+    kappa: float = 15.0
+    rho: float = 1.0
+    T_e: float = 5.0
+    tau_d: float = 5.0
+
+    def __post_init__(self):
+        """Convert to float arrays and check signs."""
+        for name in ("K_d", "K_p", "K_omega", "Gamma"):
+            v = np.asarray(getattr(self, name), dtype=float).ravel()
+            if not np.all(np.isfinite(v)) or np.any(v <= 0.0):
+                raise ValueError(f"gain {name} must be finite and > 0, got {v.tolist()}")
+            setattr(self, name, v)
+        for name in ("K_p", "K_omega", "Gamma"):
+            if getattr(self, name).size != 3:
+                raise ValueError(f"gain {name} must have 3 values, got "
+                                 f"{getattr(self, name).size}")
+        if not (math.isfinite(self.kappa) and self.kappa >= 0.0):
+            raise ValueError(f"gain kappa must be >= 0, got {self.kappa}")
+        for name in ("rho", "T_e", "tau_d"):
+            v = float(getattr(self, name))
+            if not v > 0.0:
+                raise ValueError(f"gain {name} must be > 0, got {v}")
+            setattr(self, name, v)
+
+
+@dataclass
+class ControlOutput:
+    """One tick of the controller (all in SI units; frames as in the module doc).
+
+    Attributes
+    ----------
+    tau : (n,) command [N m]; includes g(q) unless the robot compensates gravity.
+    e_v : (3,) extended translation error [px, px, 1] (eq. 19).
+    e_omega : (3,) rotation error [rad] (eq. 11).
+    x_hat_dot : (3,) estimate rate [m / s] (eq. 30), already applied when learning.
+
+    """
+
+    tau: np.ndarray
+    e_v: np.ndarray
+    e_omega: np.ndarray
+    x_hat_dot: np.ndarray
+
+
+class CLHBVSController:
+    """Dynamics-based composite-learning HBVS, eqs. (25) and (30).
+
+    Parameters
+    ----------
+    K : (3, 3) camera intrinsics [px].
+    mount : :class:`~clhbvs_ros.core.robot_model.CameraMount` (hand-eye, flange to camera).
+    gains : :class:`Gains`.
+    x_hat0 : (3,) initial estimate of b_x [m].
+    gravity_in_command : include g(q) in the torque (eq. 25 as written). False for
+        robots that add gravity themselves (libfranka / franka_ros2 effort interface).
+
+    """
+
+    def __init__(self, K, mount, gains, x_hat0, gravity_in_command=True):
+        self.K = np.asarray(K, dtype=float)
+        self.k3 = self.K[2].copy()
+        self.mount = mount
+        self.gains = gains
+        self.x_hat0 = np.asarray(x_hat0, dtype=float).copy()
+        self.x_hat = self.x_hat0.copy()
+        self.gravity_in_command = bool(gravity_in_command)
+        self.memory = CompositeLearningMemory(gains.tau_d, gains.T_e, gains.rho)
+        self.p_r = None
+        self.e_v = self.e_omega = self._ab_e = None
+        self.alpha = 1.0
+
+    def reset(self):
+        """Restore the initial estimate and forget the learning memory."""
+        self.x_hat = self.x_hat0.copy()
+        self.memory.reset()
+
+    def set_reference(self, p_r):
+        """Set the reference pixel p_r = [u_r, v_r] (or [u_r, v_r, 1]) of Q [px]."""
+        p_r = np.asarray(p_r, dtype=float).ravel()
+        self.p_r = p_r[:2].copy()
+
+    # -- eq. (9): learning data ---------------------------------------------------
+    def add_learning_sample(self, t, p, kin, weight):
+        """Add (Phi, y) of an image captured at time t with kinematics ``kin`` at t.
+
+        Parameters
+        ----------
+        t : capture time of the image [s].
+        p : (3,) homogeneous pixel of Q in that image.
+        kin : :class:`~clhbvs_ros.core.robot_model.Kinematics` at the capture time.
+        weight : time this image stands for [s] (its frame period).
+
+        """
+        c_R_b, c_t_b = self.mount.world_in_camera(kin.b_R_e, kin.b_t_e)
+        Phi, y = learning_regressor(self.K, p, c_R_b, c_t_b)
+        self.memory.add(t, Phi, y, weight)
+
+    # -- eq. (25) and (30) ----------------------------------------------------------
+    def set_measurement(self, p, R_tilde, alpha):
+        """Set the latest visual measurement of Q; it is held until the next one.
+
+        Parameters
+        ----------
+        p : (2,) or (3,) pixel [u, v] of Q in the current image [px].
+        R_tilde : (3, 3) ``c_R_cr`` from homography decomposition.
+        alpha : depth ratio z_r / z of Q (> 0).
+
+        Everything of eqs. (19), (11), (16) and (21) that does not depend on the joint
+        state is computed here once per image, not once per control tick.
+        """
+        if self.p_r is None:
+            raise RuntimeError("set_reference() must be called before set_measurement()")
+        g = self.gains
+        alpha = float(alpha)
+        self.e_v = np.array([p[0] - self.p_r[0], p[1] - self.p_r[1], -math.log(alpha)])  # (19)
+        self.e_omega = rotation_error(np.asarray(R_tilde, dtype=float))                 # (11)
+        Kc0 = K_c(self.K, np.array([p[0], p[1], 0.0]))   # K - p_0 k_3^T, eq. (21)
+        # K_e = Kc0 c_R_b, so K_e^T K_p e_v = c_R_b^T a and the rotation term of (25)
+        # is J_w^T c_R_b^T b with:
+        a = Kc0.T @ (g.K_p * self.e_v)
+        b = L_omega(self.e_omega).T @ (g.K_omega * self.e_omega)                       # (16)
+        # c_R_b^T = b_R_e c_R_e^T: keep c_R_e^T [alpha a, b] so a tick needs one product.
+        # (The sign factors are +1; see their definition below.)
+        ab = np.column_stack([(self.translation_sign * alpha) * a, self.rotation_sign * b])
+        self._ab_e = self.mount.c_R_e.T @ ab
+        self._kappa_signed = self.prediction_sign * g.kappa
+        self.alpha = alpha
+
+    def step(self, t, dq, kin, dt, learn=True):
+        """Torque (25) at the current state and one Euler step of the learning law (30).
+
+        Parameters
+        ----------
+        t : current time [s] (freezes Psi_e at T_e).
+        dq : (n,) joint velocity [rad / s].
+        kin : kinematics at the current joint position.
+        dt : step of the estimate update [s].
+        learn : False freezes the estimate (e.g. while the measurement is stale).
+
+        Returns
+        -------
+        ControlOutput.
+
+        """
+        g = self.gains
+        wm = kin.b_R_e @ self._ab_e                   # c_R_b^T [alpha a, b]
+        aw = wm[:, 0]                                 # alpha K_e^T K_p e_v
+        r = self.x_hat - kin.b_t_e                    # b_x_hat - b_t_e
+        # alpha J^T A_e_hat^T K_p e_v = J^T [-alpha w; alpha w x r]          (21), (26)
+        f = np.concatenate((aw, wm[:, 1] - _cross(aw, r)))
+        tau = kin.J.T @ f - g.K_d * dq                                               # (25)
+        if self.gravity_in_command:
+            tau += kin.g
+        # eq. (26): Y(p, q, K_p e_v) dq = -alpha [w]x J_w dq = (J_w dq) x (alpha w)
+        Y_dq = _cross(kin.J[3:] @ dq, aw)
+        mem = self.memory
+        mem.update_time(t)
+        # Psi_rho^+ xi = Psi_rho^+ Psi_e x_hat - Psi_rho^+ int(Phi y)          (28), (31)
+        x_hat_dot = g.Gamma * (self.adaptation_sign * Y_dq - self._kappa_signed
+                               * (mem.inv_Psi_Psi @ self.x_hat - mem.inv_Psi_Phi_y))
+        if learn:
+            self.x_hat = self.x_hat + dt * x_hat_dot                                  # (30)
+        return ControlOutput(tau, self.e_v, self.e_omega, x_hat_dot)
+
+    def depth_estimate(self, kin):
+        """Estimated depth z_hat of Q at kinematics ``kin`` [m] (eq. 8)."""
+        c_R_b, c_t_b = self.mount.world_in_camera(kin.b_R_e, kin.b_t_e)
+        return depth(self.K, c_R_b, c_t_b, self.x_hat)
+
+    # Signs of the terms of (25) and (30). They are +1; tests flip one at a time to
+    # show that the Lyapunov check (32) detects a wrong sign. They are folded into the
+    # per-image quantities of set_measurement(), so they cost nothing per tick.
+    translation_sign = 1.0
+    rotation_sign = 1.0
+    adaptation_sign = 1.0
+    prediction_sign = 1.0
+
+
+def lyapunov(dq, M, z_r, e_v, e_omega, x_tilde, gains):
+    """Lyapunov function V of eq. (32).
+
+    ``[dq^T M dq + z_r e_v^T K_p e_v + e_omega^T K_omega e_omega
+    + x_tilde^T Gamma^-1 x_tilde] / 2`` with ``x_tilde = b_x_hat - b_x``.
+    """
+    return 0.5 * (dq @ M @ dq + z_r * (e_v * gains.K_p) @ e_v
+                  + (e_omega * gains.K_omega) @ e_omega + (x_tilde / gains.Gamma) @ x_tilde)

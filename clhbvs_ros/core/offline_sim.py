@@ -1,0 +1,280 @@
+"""Offline closed loop: MuJoCo integrates the Panda under the CL-HBVS torque law.
+
+No ROS. Features are ideal projections of the tag corners (optionally with Gaussian pixel
+noise) sampled at the camera rate and held in between (zero-order hold), or every tick.
+The homography of each image against the taught reference image gives (R_tilde, alpha).
+Each image's learning data (Phi, y) uses the kinematics at that image's capture time.
+References are taught in simulation: the arm's camera is placed at each reference joint
+configuration and the corners are projected.
+"""
+
+from dataclasses import dataclass, field
+import math
+import time
+
+import mujoco
+import numpy as np
+
+from . import homography
+from .cl_hbvs import CLHBVSController, Gains, lyapunov
+from .geometry import project
+from .robot_model import CameraMount, RobotModel
+
+SAMPLE_TIMES = (24.0, 49.0, 74.0, 99.0)
+
+
+@dataclass
+class Reference:
+    """A taught reference image: pixels, depth of Q and pose of {B} in {C_r}."""
+
+    name: str
+    q: np.ndarray
+    p_r: np.ndarray          # (N, 2) px
+    z_r: float               # depth of Q [m]
+    c_R_b: np.ndarray
+    c_t_b: np.ndarray
+    n_r: np.ndarray          # plane normal in {C_r}, pointing away from the camera
+
+
+@dataclass
+class RunResult:
+    """Time series (at the record rate) and metrics of one run."""
+
+    controller: str
+    kappa: float
+    t: np.ndarray = None
+    series: dict = field(default_factory=dict)
+    metrics: dict = field(default_factory=dict)
+
+
+class OfflineSimulation:
+    """One closed-loop run of a scenario.
+
+    Parameters
+    ----------
+    scenario : :class:`~clhbvs_ros.core.scenario.Scenario`.
+    controller : ``"cl"`` (CL-HBVS, the scenario's kappa) or ``"ad"`` (Ad-HBVS, kappa = 0).
+    camera_rate_hz : image rate; ``None`` uses the scenario's, ``0`` gives every tick.
+    pixel_noise : standard deviation of Gaussian pixel noise [px].
+    seed : noise seed.
+    record_every : record one sample every this many ticks.
+    torque_limits : clamp commands to the Panda's torque limits (off in the paper's sim).
+
+    """
+
+    def __init__(self, scenario, controller="cl", camera_rate_hz=None, pixel_noise=0.0,
+                 seed=0, record_every=10, torque_limits=False):
+        if controller not in ("cl", "ad"):
+            raise ValueError(f"unknown controller {controller!r} (expected 'cl' or 'ad')")
+        self.sc = scenario
+        self.name = controller
+        g = scenario.gains
+        self.gains = Gains(K_d=g.K_d, K_p=g.K_p, K_omega=g.K_omega, Gamma=g.Gamma,
+                           kappa=g.kappa if controller == "cl" else 0.0,
+                           rho=g.rho, T_e=g.T_e, tau_d=g.tau_d)
+        self.camera_rate_hz = scenario.camera_rate_hz if camera_rate_hz is None \
+            else float(camera_rate_hz)
+        self.pixel_noise = float(pixel_noise)
+        self.rng = np.random.default_rng(seed)
+        self.record_every = int(record_every)
+        self.mj_model = mujoco.MjModel.from_xml_path(scenario.model_path)
+        self.mj_data = mujoco.MjData(self.mj_model)
+        if not torque_limits:
+            self.mj_model.actuator_ctrllimited[:] = 0
+            self.mj_model.jnt_actfrclimited[:] = 0
+        self.dt = float(self.mj_model.opt.timestep)
+        self.flange_id = self.mj_model.body(scenario.ee_frame).id
+        self.robot = RobotModel(scenario.model_path, scenario.ee_frame)
+        self.mount = CameraMount(scenario.e_R_c, scenario.e_t_c)
+        self.controller = CLHBVSController(scenario.K, self.mount, self.gains,
+                                           scenario.x_hat0, gravity_in_command=True)
+        self.references = {n: self.teach(n, q) for n, q in scenario.references.items()}
+
+    # -- ground truth ---------------------------------------------------------------
+    def camera_pose_true(self):
+        """(c_R_b, c_t_b) from MuJoCo's current kinematics (ground truth)."""
+        d = self.mj_data
+        b_R_e = d.xmat[self.flange_id].reshape(3, 3)
+        return self.mount.world_in_camera(b_R_e, d.xpos[self.flange_id])
+
+    def teach(self, name, q):
+        """Teach a reference image by placing the arm at q (teach by showing)."""
+        d = self.mj_data
+        d.qpos[:] = q
+        mujoco.mj_kinematics(self.mj_model, d)
+        c_R_b, c_t_b = self.camera_pose_true()
+        c_x = self.sc.corners_world @ c_R_b.T + c_t_b
+        if np.any(c_x[:, 2] <= 0.0):
+            raise ValueError(f"reference {name}: tag behind the camera")
+        p_r = project(self.sc.K, c_x)
+        n = np.cross(c_x[1] - c_x[0], c_x[2] - c_x[0])
+        n /= np.linalg.norm(n)
+        if n @ c_x[0] < 0.0:
+            n = -n
+        return Reference(name, np.asarray(q, float), p_r, float(c_x[self.sc.feature_index, 2]),
+                         c_R_b, c_t_b, n)
+
+    # -- the loop ---------------------------------------------------------------------
+    def run(self, duration, progress=None):
+        """Simulate ``duration`` seconds; return a :class:`RunResult`.
+
+        ``progress(t)`` is called about 100 times with the simulated time.
+        """
+        sc, ctl, m, d = self.sc, self.controller, self.mj_model, self.mj_data
+        K, fi = sc.K, self.sc.feature_index
+        mujoco.mj_resetData(m, d)
+        d.qpos[:] = sc.q0
+        mujoco.mj_forward(m, d)
+        ctl.reset()
+        n_ticks = int(round(duration / self.dt))
+        period = sc.switch_period_s
+        every_tick = self.camera_rate_hz <= 0.0
+        frame_ticks = 1 if every_tick else max(1, int(round(1.0 / (self.camera_rate_hz * self.dt))))
+        frame_weight = frame_ticks * self.dt
+        seg_ticks = int(round(period / self.dt))
+        rec = self.record_every
+        n_rec = n_ticks // rec + 1
+        keys = ("u_err", "v_err", "u_r", "v_r", "alpha", "rot_err", "x_err", "z", "z_hat", "z_r", "V",
+                "lambda_min", "in_view")
+        S = {k: np.full(n_rec, np.nan) for k in keys}
+        S["q"] = np.full((n_rec, 7), np.nan)
+        S["tau"] = np.full((n_rec, 7), np.nan)
+        S["x_hat"] = np.full((n_rec, 3), np.nan)
+        S["segment"] = np.zeros(n_rec, dtype=int)
+        t_rec = np.full(n_rec, np.nan)
+        taus = np.empty((n_ticks + 1, 7))
+        x_true = sc.x_true
+        W, Hh = sc.image_size
+        tracker = None
+        ref = None
+        held = None
+        failures = 0
+        wall0 = time.perf_counter()
+        next_progress = 0
+        for k in range(n_ticks + 1):
+            t = k * self.dt
+            if k % seg_ticks == 0 and k // seg_ticks < len(sc.sequence):
+                ref = self.references[sc.sequence[k // seg_ticks]]
+                ctl.set_reference(ref.p_r[fi])
+                tracker = homography.HomographyTracker(K, ref.p_r)
+                seg = k // seg_ticks
+            q = d.qpos.copy()
+            dq = d.qvel.copy()
+            kin = self.robot.kinematics(q)
+            if k % frame_ticks == 0:
+                mujoco.mj_kinematics(m, d)          # poses lag qpos after mj_step
+                c_R_b, c_t_b = self.camera_pose_true()
+                c_x = sc.corners_world @ c_R_b.T + c_t_b
+                p_all = project(K, c_x)
+                if self.pixel_noise > 0.0:
+                    p_all = p_all + self.rng.normal(0.0, self.pixel_noise, p_all.shape)
+                in_view = bool(np.all(c_x[:, 2] > 0) and np.all(p_all >= 0)
+                               and np.all(p_all[:, 0] <= W - 1) and np.all(p_all[:, 1] <= Hh - 1))
+                R_prior = c_R_b @ ref.c_R_b.T if tracker.n_r is None else None
+                try:
+                    hres = tracker.update(p_all, R_prior=R_prior)
+                except homography.HomographyError:
+                    if held is None:
+                        raise
+                    failures += 1       # keep the last good measurement (zero-order hold)
+                else:
+                    p_q = np.array([p_all[fi, 0], p_all[fi, 1], 1.0])
+                    held = (p_q, hres.R, float(hres.alpha[fi]), in_view)
+                    ctl.set_measurement(p_q, hres.R, held[2])
+                    ctl.add_learning_sample(t, p_q, kin, frame_weight)
+            out = ctl.step(t, dq, kin, self.dt)
+            tau = out.tau
+            if not math.isfinite(tau @ tau):
+                raise FloatingPointError(f"non-finite torque at t = {t:.3f} s: {tau}")
+            taus[k] = tau
+            if k % rec == 0:
+                i = k // rec
+                c_R_b, c_t_b = self.robot_camera_pose(kin)
+                z = float(K[2] @ (c_R_b @ x_true + c_t_b))
+                x_tilde = ctl.x_hat - x_true
+                t_rec[i] = t
+                S["u_err"][i], S["v_err"][i] = out.e_v[0], out.e_v[1]
+                S["u_r"][i], S["v_r"][i] = ref.p_r[fi]
+                S["alpha"][i] = held[2]
+                S["rot_err"][i] = float(np.linalg.norm(out.e_omega))
+                S["x_err"][i] = float(np.linalg.norm(x_tilde))
+                S["z"][i], S["z_hat"][i], S["z_r"][i] = z, ctl.depth_estimate(kin), ref.z_r
+                S["V"][i] = lyapunov(dq, self.robot.mass_matrix(q), ref.z_r, out.e_v,
+                                     out.e_omega, x_tilde, self.gains)
+                S["lambda_min"][i] = ctl.memory.lambda_min
+                S["in_view"][i] = held[3]
+                S["q"][i], S["tau"][i], S["x_hat"][i] = q, tau, ctl.x_hat
+                S["segment"][i] = seg
+            if progress is not None and k >= next_progress:
+                progress(t)
+                next_progress += max(1, n_ticks // 100)
+            if k == n_ticks:
+                break
+            d.ctrl[:] = tau
+            mujoco.mj_step(m, d)
+        wall = time.perf_counter() - wall0
+        max_tau = np.abs(taus).max(axis=0)
+        rate = np.abs(np.diff(taus, axis=0)) / self.dt
+        max_rate = rate.max(axis=0) if rate.size else np.zeros(7)
+        result = RunResult(self.name, self.gains.kappa, t_rec, S)
+        result.metrics = self.metrics(t_rec, S, max_tau, max_rate, wall, n_ticks * self.dt)
+        result.metrics["homography_failures"] = failures
+        return result
+
+    def plot_series(self, result):
+        """Series of ``result`` in the format of :func:`clhbvs_ros.plotting.plot_fig5`."""
+        S = dict(result.series)
+        S["t"] = result.t
+        S["u"] = S["u_err"] + S["u_r"]
+        S["v"] = S["v_err"] + S["v_r"]
+        S["label"] = "CL-HBVS" if self.name == "cl" else "Ad-HBVS"
+        return S
+
+    def robot_camera_pose(self, kin):
+        """(c_R_b, c_t_b) from the controller's model at kin."""
+        return self.mount.world_in_camera(kin.b_R_e, kin.b_t_e)
+
+    def metrics(self, t, S, max_tau, max_rate, wall, sim_time):
+        """Metrics of one run in the OUT.json format of the simulate CLI."""
+        period = self.sc.switch_period_s
+        first_seg = t < period
+        x_err = S["x_err"]
+
+        def below(th):
+            idx = np.where(first_seg & (x_err >= th))[0]
+            if idx.size == 0:
+                return 0.0
+            last = idx[-1]
+            if last + 1 >= t.size or not first_seg[last + 1]:
+                return None
+            return float(t[last + 1])
+
+        samples = []
+        for ts in SAMPLE_TIMES:
+            if ts > sim_time + 1e-9:
+                continue
+            i = int(np.argmin(np.abs(t - ts)))
+            samples.append({"t": float(t[i]), "z": float(S["z"][i]),
+                            "z_hat": float(S["z_hat"][i]), "u_err": float(S["u_err"][i]),
+                            "v_err": float(S["v_err"][i]), "alpha": float(S["alpha"][i]),
+                            "rot_err": float(S["rot_err"][i]), "x_err": float(x_err[i])})
+        # Largest relative increase of V (32) between consecutive samples of one
+        # constant-reference segment. Samples where V has decayed below 1e-10 of its value
+        # at the segment start are round-off, not dynamics, and are left out.
+        V = S["V"]
+        seg = S["segment"]
+        rel = 0.0
+        v_start = {}
+        for i in range(V.size):
+            v_start.setdefault(seg[i], V[i])
+            if i and seg[i] == seg[i - 1] and V[i - 1] > 1e-10 * v_start[seg[i]]:
+                rel = max(rel, (V[i] - V[i - 1]) / V[i - 1])
+        return {"controller": self.name, "kappa": self.gains.kappa,
+                "camera_rate_hz": self.camera_rate_hz, "pixel_noise_px": self.pixel_noise,
+                "x_err_below_1cm_s": below(0.01), "x_err_below_3mm_s": below(0.003),
+                "samples": samples, "lyapunov_max_rel_increase": float(rel),
+                "max_abs_tau": [float(v) for v in max_tau],
+                "max_abs_tau_rate": [float(v) for v in max_rate],
+                "tag_always_in_view": bool(np.all(S["in_view"][np.isfinite(S["in_view"])] > 0)),
+                "wall_time_s": float(wall), "sim_time_s": float(sim_time),
+                "real_time_factor": float(sim_time / wall) if wall > 0 else math.inf}

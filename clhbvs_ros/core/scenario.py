@@ -1,0 +1,198 @@
+"""Scenario files: one YAML describes a scene, camera, references, schedule and gains.
+
+Every error names the field and the offending value in one line (:class:`ScenarioError`).
+See config/scenarios/paper.yaml for the format.
+"""
+
+from dataclasses import dataclass
+import os
+
+import numpy as np
+import yaml
+
+from .cl_hbvs import Gains
+from .robot_model import default_model_path
+
+
+class ScenarioError(ValueError):
+    """Invalid scenario file; the message names the field and the value."""
+
+
+@dataclass
+class Scenario:
+    """A validated scenario (SI units, frames as in config/scenarios/paper.yaml)."""
+
+    name: str
+    model_path: str
+    ee_frame: str
+    q0: np.ndarray
+    K: np.ndarray
+    image_size: tuple
+    camera_rate_hz: float
+    e_R_c: np.ndarray
+    e_t_c: np.ndarray
+    tag_family: str
+    tag_id: int
+    tag_side_m: float
+    corners_world: np.ndarray
+    feature_index: int
+    references: dict
+    switch_period_s: float
+    sequence: list
+    gains: Gains
+    x_hat0: np.ndarray
+
+    @property
+    def x_true(self):
+        """True position of the translation feature Q in {B} [m]."""
+        return self.corners_world[self.feature_index]
+
+
+def _get(d, path):
+    node = d
+    for key in path.split("."):
+        if not isinstance(node, dict) or key not in node:
+            raise ScenarioError(f"missing field '{path}'")
+        node = node[key]
+    return node
+
+
+def _vector(d, path, n=None, positive=False):
+    raw = _get(d, path)
+    try:
+        v = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"field '{path}' must be numbers, got {raw!r}") from None
+    if v.ndim != 1 or (n is not None and v.size != n):
+        want = f"{n} numbers" if n is not None else "a list of numbers"
+        raise ScenarioError(f"field '{path}' must be {want}, got {raw!r}")
+    if not np.all(np.isfinite(v)):
+        raise ScenarioError(f"field '{path}' must be finite, got {raw!r}")
+    if positive and np.any(v <= 0.0):
+        raise ScenarioError(f"field '{path}' must be > 0, got {raw!r}")
+    return v
+
+
+def _scalar(d, path, positive=False, nonnegative=False):
+    raw = _get(d, path)
+    try:
+        v = float(raw)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"field '{path}' must be a number, got {raw!r}") from None
+    if not np.isfinite(v) or (positive and v <= 0.0) or (nonnegative and v < 0.0):
+        cond = "> 0" if positive else ">= 0" if nonnegative else "finite"
+        raise ScenarioError(f"field '{path}' must be {cond}, got {raw!r}")
+    return v
+
+
+def _matrix(d, path, shape):
+    raw = _get(d, path)
+    try:
+        m = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"field '{path}' must be a {shape} matrix, got {raw!r}") from None
+    if m.shape != shape or not np.all(np.isfinite(m)):
+        raise ScenarioError(f"field '{path}' must be a finite {shape[0]}x{shape[1]} matrix, "
+                            f"got {raw!r}")
+    return m
+
+
+def _rotation(d, path, tol=1e-4):
+    R = _matrix(d, path, (3, 3))
+    err = float(np.abs(R @ R.T - np.eye(3)).max())
+    if err > tol or np.linalg.det(R) <= 0.0:
+        raise ScenarioError(f"field '{path}' is not a rotation matrix "
+                            f"(|R R^T - I| = {err:.3g}, det = {np.linalg.det(R):.4g}): "
+                            f"{R.tolist()}")
+    U, _, Vt = np.linalg.svd(R)            # re-orthonormalise the printed digits
+    return U @ Vt
+
+
+def parse_scenario(data, base_dir="."):
+    """Validate a scenario dict (the YAML's content) and return a :class:`Scenario`."""
+    if not isinstance(data, dict) or "scenario" not in data:
+        raise ScenarioError("missing top-level field 'scenario'")
+    s = data["scenario"]
+    model = str(_get(s, "robot.model"))
+    if os.path.isabs(model):
+        model_path = model
+    elif os.path.isfile(os.path.join(base_dir, model)):
+        model_path = os.path.join(base_dir, model)
+    else:
+        model_path = os.path.join(os.path.dirname(default_model_path()), model)
+    if not os.path.isfile(model_path):
+        raise ScenarioError(f"field 'robot.model': file not found: {model!r}")
+    q0 = _vector(s, "robot.q0", 7)
+    K = _matrix(s, "camera.K", (3, 3))
+    if K[0, 0] <= 0 or K[1, 1] <= 0 or np.any(K[2] != [0.0, 0.0, 1.0]):
+        raise ScenarioError(f"field 'camera.K' must have positive focal lengths and last "
+                            f"row [0, 0, 1], got {K.tolist()}")
+    size = _vector(s, "camera.image_size", 2, positive=True)
+    try:
+        corners = np.asarray(_get(s, "tag.corners_world"), dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"field 'tag.corners_world' must be a list of [x, y, z], "
+                            f"got {_get(s, 'tag.corners_world')!r}") from None
+    if corners.ndim != 2 or corners.shape[1] != 3 or corners.shape[0] < 4:
+        raise ScenarioError(f"field 'tag.corners_world' must hold >= 4 points [x, y, z], "
+                            f"got {corners.tolist()}")
+    centred = corners - corners.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    if sv[2] > 1e-6 * sv[0]:
+        raise ScenarioError(f"field 'tag.corners_world' is not coplanar (out-of-plane "
+                            f"spread {sv[2]:.3g} m): {corners.tolist()}")
+    feature = int(_scalar(s, "tag.translation_feature", nonnegative=True))
+    if feature >= corners.shape[0]:
+        raise ScenarioError(f"field 'tag.translation_feature' = {feature} is not a corner index")
+    refs_raw = _get(s, "references")
+    if not isinstance(refs_raw, dict) or not refs_raw:
+        raise ScenarioError(f"field 'references' must map names to joint vectors, got {refs_raw!r}")
+    references = {str(k): _vector(s, f"references.{k}", 7) for k in refs_raw}
+    sequence = _get(s, "schedule.sequence")
+    if not isinstance(sequence, list) or not sequence:
+        raise ScenarioError(f"field 'schedule.sequence' must be a list of reference names, "
+                            f"got {sequence!r}")
+    for name in sequence:
+        if str(name) not in references:
+            raise ScenarioError(f"field 'schedule.sequence' names unknown reference {name!r}")
+    c = "controller."
+    try:
+        gains = Gains(K_d=_vector(s, c + "K_d", 7, positive=True),
+                      K_p=_vector(s, c + "K_p", 3, positive=True),
+                      K_omega=_vector(s, c + "K_omega", 3, positive=True),
+                      Gamma=_vector(s, c + "Gamma", 3, positive=True),
+                      kappa=_scalar(s, c + "kappa", nonnegative=True),
+                      rho=_scalar(s, c + "rho", positive=True),
+                      T_e=_scalar(s, c + "T_e", positive=True),
+                      tau_d=_scalar(s, c + "tau_d", positive=True))
+    except ValueError as exc:
+        if isinstance(exc, ScenarioError):
+            raise
+        raise ScenarioError(str(exc)) from None
+    return Scenario(
+        name=str(s.get("name", "unnamed")), model_path=model_path,
+        ee_frame=str(_get(s, "robot.ee_frame")), q0=q0, K=K,
+        image_size=(int(size[0]), int(size[1])),
+        camera_rate_hz=_scalar(s, "camera.rate_hz", positive=True),
+        e_R_c=_rotation(s, "camera.flange_T_camera.R"),
+        e_t_c=_vector(s, "camera.flange_T_camera.t", 3),
+        tag_family=str(s.get("tag", {}).get("family", "tag36h11")),
+        tag_id=int(s.get("tag", {}).get("id", 0)),
+        tag_side_m=_scalar(s, "tag.side_m", positive=True),
+        corners_world=corners, feature_index=feature, references=references,
+        switch_period_s=_scalar(s, "schedule.switch_period_s", positive=True),
+        sequence=[str(n) for n in sequence], gains=gains,
+        x_hat0=_vector(s, c + "x_hat0", 3))
+
+
+def load_scenario(path):
+    """Read and validate a scenario YAML file."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = yaml.safe_load(f)
+    except OSError as exc:
+        raise ScenarioError(f"cannot read scenario file {path!r}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"scenario file {path!r} is not valid YAML: "
+                            f"{str(exc).splitlines()[0]}") from None
+    return parse_scenario(data, os.path.dirname(os.path.abspath(path)))

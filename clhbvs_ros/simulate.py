@@ -1,0 +1,139 @@
+"""Offline reproduction of the paper's simulation study (Fig. 5), without ROS.
+
+Usage (from the activated venv)::
+
+    python -m clhbvs_ros.simulate --scenario config/scenarios/paper.yaml \\
+        --controller both --duration 100 --metrics out.json --plot fig5.png
+
+Exit codes: 0 success, 2 bad input (one-line error naming the field and value).
+"""
+
+import argparse
+import json
+import os
+import sys
+import time
+
+_CONTROLLERS = ("cl", "ad", "both")
+
+
+class _Progress:
+    """A one-line progress bar on stderr (redrawn in place on a terminal)."""
+
+    def __init__(self, label, total, stream=sys.stderr):
+        self.label, self.total, self.stream = label, total, stream
+        self.tty = stream.isatty()
+        self.t0 = time.perf_counter()
+        self.last = -1
+
+    def __call__(self, t):
+        pct = int(100 * t / self.total) if self.total > 0 else 100
+        if pct == self.last or (not self.tty and pct % 10 and pct != 100):
+            return
+        self.last = pct
+        bar = "#" * (pct // 5) + "." * (20 - pct // 5)
+        wall = time.perf_counter() - self.t0
+        end = "\r" if self.tty and pct < 100 else "\n"
+        self.stream.write(f"{self.label} [{bar}] {pct:3d}%  t = {t:6.1f} s  "
+                          f"wall {wall:5.1f} s{end}")
+        self.stream.flush()
+
+
+def _fail(message):
+    print(f"simulate: error: {message}", file=sys.stderr)
+    return 2
+
+
+def build_parser():
+    """Return the argument parser of the CLI."""
+    ap = argparse.ArgumentParser(
+        prog="python -m clhbvs_ros.simulate",
+        description="Offline closed-loop CL-HBVS / Ad-HBVS on a MuJoCo Panda (no ROS).")
+    ap.add_argument("--scenario", default=None,
+                    help="scenario YAML (default: the package's config/scenarios/paper.yaml)")
+    ap.add_argument("--controller", default="cl",
+                    help="cl (CL-HBVS), ad (Ad-HBVS, kappa = 0) or both (default cl)")
+    ap.add_argument("--duration", default="100", help="simulated time [s] (default 100)")
+    ap.add_argument("--camera-rate", default=None,
+                    help="camera rate [Hz]; 0 = every control tick (default: the scenario's)")
+    ap.add_argument("--pixel-noise", default="0", help="Gaussian pixel noise std [px]")
+    ap.add_argument("--seed", default="0", help="noise seed (integer)")
+    ap.add_argument("--torque-limits", action="store_true",
+                    help="clamp torques to the Panda's limits (the paper's sim does not)")
+    ap.add_argument("--metrics", required=True, help="output JSON file")
+    ap.add_argument("--plot", default=None, help="output PNG with the 8 panels of Fig. 5")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    return ap
+
+
+def _number(name, raw, minimum=None, integer=False):
+    try:
+        v = int(raw) if integer else float(raw)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a number, got {raw!r}") from None
+    if v != v or v in (float("inf"), float("-inf")):
+        raise ValueError(f"{name}: must be finite, got {raw!r}")
+    if minimum is not None and v < minimum:
+        raise ValueError(f"{name}: must be >= {minimum}, got {raw!r}")
+    return v
+
+
+def main(argv=None):
+    """Entry point; returns the process exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        if args.controller not in _CONTROLLERS:
+            raise ValueError(f"--controller: unknown controller {args.controller!r} "
+                             f"(expected cl, ad or both)")
+        duration = _number("--duration", args.duration, minimum=0.001)
+        rate = None if args.camera_rate is None else _number("--camera-rate",
+                                                             args.camera_rate, minimum=0)
+        noise = _number("--pixel-noise", args.pixel_noise, minimum=0)
+        seed = _number("--seed", args.seed, minimum=0, integer=True)
+    except ValueError as exc:
+        return _fail(str(exc))
+    # Heavy imports after argument checks, so bad input answers at once.
+    from .core.offline_sim import OfflineSimulation
+    from .core.scenario import load_scenario, ScenarioError
+    from .paths import config_path
+    path = args.scenario or config_path("scenarios", "paper.yaml")
+    try:
+        scenario = load_scenario(path)
+    except ScenarioError as exc:
+        return _fail(f"{path}: {exc}")
+    names = ["cl", "ad"] if args.controller == "both" else [args.controller]
+    results, series = {}, []
+    for name in names:
+        sim = OfflineSimulation(scenario, name, camera_rate_hz=rate, pixel_noise=noise,
+                                seed=seed, torque_limits=args.torque_limits)
+        progress = None if args.quiet else _Progress(f"{name.upper()}-HBVS", duration)
+        res = sim.run(duration, progress=progress)
+        results[name] = res.metrics
+        series.append(sim.plot_series(res))
+    out = results[names[0]] if len(names) == 1 else results
+    d = os.path.dirname(os.path.abspath(args.metrics))
+    os.makedirs(d, exist_ok=True)
+    with open(args.metrics, "w", encoding="utf-8") as f:
+        json.dump(out, f, indent=2)
+    if args.plot:
+        from .plotting import plot_fig5
+        plot_fig5(series, args.plot, title=f"{scenario.name}: "
+                  + " vs ".join(s["label"] for s in series))
+    for name in names:
+        m = results[name]
+        print(f"{name}: x_err<1cm at {m['x_err_below_1cm_s']} s, <3mm at "
+              f"{m['x_err_below_3mm_s']} s, real-time factor {m['real_time_factor']:.1f}")
+        for s in m["samples"]:
+            print(f"  t={s['t']:5.1f}  z={s['z']:.5f}  z_hat={s['z_hat']:.5f}  "
+                  f"u~={s['u_err']:+.3f}  v~={s['v_err']:+.3f}  alpha={s['alpha']:.5f}  "
+                  f"|e_w|={s['rot_err']:.2e}  |x~|={s['x_err']:.2e}")
+    return 0
+
+
+def main_cli():
+    """Console-script entry point (``ros2 run clhbvs_ros simulate``)."""
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    main_cli()

@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# Run the whole test suite; bootstraps a fresh machine first (scripts/setup_env.sh).
+# Usage: bash scripts/test.sh [pytest arguments]
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+bash "$ROOT/scripts/setup_env.sh"
+# shellcheck disable=SC1091
+source "$ROOT/.venv/env.sh"
+# A private DDS domain per run, so that tests never talk to other ROS 2 processes.
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 101 ))}"
+cd "$ROOT"
+# pytest exits 5 when it collects nothing: that is a failure here too.
+exec python -m pytest -q -p no:cacheprovider "$@" test

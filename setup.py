@@ -1,0 +1,44 @@
+"""ament_python package clhbvs_ros (colcon build, then ros2 run clhbvs_ros <node>)."""
+
+import glob
+import os
+
+from setuptools import find_packages, setup
+
+package_name = "clhbvs_ros"
+
+
+def tree(src, dst_root, strip=""):
+    """data_files entries installing every file under src into dst_root (minus strip)."""
+    entries = {}
+    for path in glob.glob(os.path.join(src, "**", "*"), recursive=True):
+        if os.path.isfile(path) and "__pycache__" not in path:
+            rel = os.path.relpath(os.path.dirname(path), strip) if strip else os.path.dirname(path)
+            entries.setdefault(os.path.join(dst_root, rel), []).append(path)
+    return sorted(entries.items())
+
+
+share = os.path.join("share", package_name)
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    package_data={package_name: ["models/*.xml"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        (share, ["package.xml"]),
+    ] + tree("config", share) + tree(os.path.join(package_name, "models"), share, package_name),
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="clhbvs_ros maintainers",
+    maintainer_email="maintainers@clhbvs.invalid",
+    description="CL-HBVS visual servoing (Lai et al., IEEE TIE 2023) for Franka Panda/FR3",
+    license="BSD-3-Clause",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "simulate = clhbvs_ros.simulate:main_cli",
+        ],
+    },
+)
