@@ -29,5 +29,5 @@ def share_dir():
 
 
 def config_path(*parts):
-    """Return the path of a file under config/ (e.g. ``config_path('scenarios', 'paper.yaml')``)."""
+    """Return the path of a file under config/, e.g. ``scenarios/paper.yaml``."""
     return os.path.join(share_dir(), "config", *parts)

@@ -1,4 +1,4 @@
-"""Offline reproduction of the paper's simulation study (Fig. 5), without ROS.
+r"""Offline reproduction of the paper's simulation study (Fig. 5), without ROS.
 
 Usage (from the activated venv)::
 

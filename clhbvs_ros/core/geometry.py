@@ -62,7 +62,7 @@ def depth(K, c_R_b, c_t_b, b_x):
 
 
 def K_c(K, p):
-    """Return K_c(p) of Property 1 (eq. 9), rows k1 - u k3, k2 - v k3, 0.
+    """Return the matrix of Property 1 (eq. 9) at pixel p: rows k1 - u k3, k2 - v k3, 0.
 
     Written as ``K - p k_3^T`` with ``p = [u, v, 1]``, whose last row vanishes. It
     satisfies ``K_c(p) @ c_x = 0`` for every point ``c_x`` that projects to ``p``.

@@ -104,7 +104,7 @@ class CompositeLearningMemory:
     # -- outputs -----------------------------------------------------------------
     @property
     def Psi_e(self):
-        """Psi_e (eq. 29): the windowed Psi_o, or its value frozen at T_e."""
+        """Return the excitation matrix of eq. (29): windowed Psi_o, or frozen at T_e."""
         return self._Psi
 
     @property

@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from . import homography
-from .cl_hbvs import CLHBVSController, Gains, lyapunov
+from .cl_hbvs import CLHBVSController, Gains
 from .geometry import project
 from .robot_model import CameraMount, RobotModel
 
@@ -129,21 +129,23 @@ class OfflineSimulation:
         n_ticks = int(round(duration / self.dt))
         period = sc.switch_period_s
         every_tick = self.camera_rate_hz <= 0.0
-        frame_ticks = 1 if every_tick else max(1, int(round(1.0 / (self.camera_rate_hz * self.dt))))
+        frame_ticks = 1 if every_tick else \
+            max(1, int(round(1.0 / (self.camera_rate_hz * self.dt))))
         frame_weight = frame_ticks * self.dt
         seg_ticks = int(round(period / self.dt))
         rec = self.record_every
         n_rec = n_ticks // rec + 1
-        keys = ("u_err", "v_err", "u_r", "v_r", "alpha", "rot_err", "x_err", "z", "z_hat", "z_r", "V",
-                "lambda_min", "in_view")
+        keys = ("u_r", "v_r", "alpha", "z_r", "lambda_min", "in_view")
         S = {k: np.full(n_rec, np.nan) for k in keys}
         S["q"] = np.full((n_rec, 7), np.nan)
         S["tau"] = np.full((n_rec, 7), np.nan)
         S["x_hat"] = np.full((n_rec, 3), np.nan)
         S["segment"] = np.zeros(n_rec, dtype=int)
         t_rec = np.full(n_rec, np.nan)
+        R_e = np.full((n_rec, 3, 3), np.nan)
+        t_e, e_v, e_w = (np.full((n_rec, 3), np.nan) for _ in range(3))
+        dqs = np.full((n_rec, 7), np.nan)
         taus = np.empty((n_ticks + 1, 7))
-        x_true = sc.x_true
         W, Hh = sc.image_size
         tracker = None
         ref = None
@@ -187,23 +189,16 @@ class OfflineSimulation:
             if not math.isfinite(tau @ tau):
                 raise FloatingPointError(f"non-finite torque at t = {t:.3f} s: {tau}")
             taus[k] = tau
-            if k % rec == 0:
+            if k % rec == 0:             # raw samples; derived series after the loop
                 i = k // rec
-                c_R_b, c_t_b = self.robot_camera_pose(kin)
-                z = float(K[2] @ (c_R_b @ x_true + c_t_b))
-                x_tilde = ctl.x_hat - x_true
                 t_rec[i] = t
-                S["u_err"][i], S["v_err"][i] = out.e_v[0], out.e_v[1]
-                S["u_r"][i], S["v_r"][i] = ref.p_r[fi]
-                S["alpha"][i] = held[2]
-                S["rot_err"][i] = float(np.linalg.norm(out.e_omega))
-                S["x_err"][i] = float(np.linalg.norm(x_tilde))
-                S["z"][i], S["z_hat"][i], S["z_r"][i] = z, ctl.depth_estimate(kin), ref.z_r
-                S["V"][i] = lyapunov(dq, self.robot.mass_matrix(q), ref.z_r, out.e_v,
-                                     out.e_omega, x_tilde, self.gains)
-                S["lambda_min"][i] = ctl.memory.lambda_min
-                S["in_view"][i] = held[3]
+                R_e[i], t_e[i] = kin.b_R_e, kin.b_t_e
                 S["q"][i], S["tau"][i], S["x_hat"][i] = q, tau, ctl.x_hat
+                dqs[i], e_v[i], e_w[i] = dq, out.e_v, out.e_omega
+                S["u_r"][i], S["v_r"][i] = ref.p_r[fi]
+                S["alpha"][i], S["in_view"][i] = held[2], held[3]
+                S["z_r"][i] = ref.z_r
+                S["lambda_min"][i] = ctl.memory.lambda_min
                 S["segment"][i] = seg
             if progress is not None and k >= next_progress:
                 progress(t)
@@ -212,6 +207,7 @@ class OfflineSimulation:
                 break
             d.ctrl[:] = tau
             mujoco.mj_step(m, d)
+        self._derive(S, R_e, t_e, dqs, e_v, e_w)
         wall = time.perf_counter() - wall0
         max_tau = np.abs(taus).max(axis=0)
         rate = np.abs(np.diff(taus, axis=0)) / self.dt
@@ -220,6 +216,27 @@ class OfflineSimulation:
         result.metrics = self.metrics(t_rec, S, max_tau, max_rate, wall, n_ticks * self.dt)
         result.metrics["homography_failures"] = failures
         return result
+
+    def _derive(self, S, R_e, t_e, dq, e_v, e_w):
+        """Fill the derived series (errors, depths, Lyapunov V) from the raw samples."""
+        sc, mount = self.sc, self.mount
+        # z = k_3^T c_R_e b_R_e^T (b_x - b_t_c), b_t_c = b_t_e + b_R_e e_t_c    (7), (8)
+        b_t_c = t_e + R_e @ mount.e_t_c
+        k3c = sc.K[2] @ mount.c_R_e
+        x_true = sc.x_true
+        S["z"] = np.einsum("j,nkj,nk->n", k3c, R_e, x_true - b_t_c)
+        S["z_hat"] = np.einsum("j,nkj,nk->n", k3c, R_e, S["x_hat"] - b_t_c)
+        x_tilde = S["x_hat"] - x_true
+        S["x_err"] = np.sqrt((x_tilde ** 2).sum(axis=1))
+        S["u_err"], S["v_err"] = e_v[:, 0].copy(), e_v[:, 1].copy()
+        S["rot_err"] = np.sqrt((e_w ** 2).sum(axis=1))
+        g = self.gains
+        V = 0.5 * (S["z_r"] * (e_v ** 2 @ g.K_p) + e_w ** 2 @ g.K_omega
+                   + x_tilde ** 2 @ (1.0 / g.Gamma))                         # (32)
+        for i in range(V.size):
+            if np.isfinite(V[i]):
+                V[i] += 0.5 * dq[i] @ self.robot.mass_matrix(S["q"][i]) @ dq[i]
+        S["V"] = V
 
     def plot_series(self, result):
         """Series of ``result`` in the format of :func:`clhbvs_ros.plotting.plot_fig5`."""

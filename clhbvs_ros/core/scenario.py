@@ -146,7 +146,8 @@ def parse_scenario(data, base_dir="."):
         raise ScenarioError(f"field 'tag.translation_feature' = {feature} is not a corner index")
     refs_raw = _get(s, "references")
     if not isinstance(refs_raw, dict) or not refs_raw:
-        raise ScenarioError(f"field 'references' must map names to joint vectors, got {refs_raw!r}")
+        raise ScenarioError(f"field 'references' must map names to joint vectors, "
+                            f"got {refs_raw!r}")
     references = {str(k): _vector(s, f"references.{k}", 7) for k in refs_raw}
     sequence = _get(s, "schedule.sequence")
     if not isinstance(sequence, list) or not sequence:
