@@ -39,6 +39,7 @@ setup(
     entry_points={
         "console_scripts": [
             "simulate = clhbvs_ros.simulate:main_cli",
+            "sim_bridge = sim_bridge.node:main",
         ],
     },
 )

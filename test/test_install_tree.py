@@ -12,7 +12,7 @@ INSTALL = os.path.join(ROOT, "install", "clhbvs_ros")
 LIB = os.path.join(INSTALL, "lib", "clhbvs_ros")
 SHARE = os.path.join(INSTALL, "share", "clhbvs_ros")
 # Every executable the package installs; names are kept once chosen (setup.py).
-EXECUTABLES = ["simulate"]
+EXECUTABLES = ["sim_bridge", "simulate"]
 
 
 def test_ament_marker_and_share_files():

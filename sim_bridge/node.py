@@ -1,0 +1,410 @@
+"""sim_bridge node: MuJoCo Panda with franka_ros2's topics, plus sim time and ground truth.
+
+Publishes /joint_states (1 kHz), /camera/color/image_raw and /camera/color/camera_info
+(30 Hz, stamped with the sim time of the rendered state), /clock, ground truth on
+/ground_truth/*, diagnostics on /sim/diagnostics; takes torques on
+/effort_controller/commands; services /sim/reset and /sim/pause.
+See README "sim_bridge" for every parameter.
+"""
+
+import queue
+import sys
+import threading
+import time
+
+import numpy as np
+
+import rclpy
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point32, PolygonStamped, PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+
+COMMAND_TOPIC = "/effort_controller/commands"
+COMMAND_TYPE = "std_msgs/msg/Float64MultiArray"
+
+PARAMETERS = {
+    # name: (default, description)
+    "scenario": ("", "scenario YAML; empty: the package's config/scenarios/paper.yaml"),
+    "mode": ("lockstep", "lockstep (step after each command; deterministic) or realtime"),
+    "camera_rate_hz": (30.0, "image rate [Hz]"),
+    "image_encoding": ("rgb8", "rgb8 or mono8"),
+    "joint_prefix": ("panda_", "joint name prefix (fr3_ on an FR3)"),
+    "gravity_compensated_by_robot": (True, "add g(q) to commands like libfranka (true) or "
+                                     "take total torques (false)"),
+    "limit_torques": (True, "clamp to 87/87/87/87/12/12/12 N m and 1000 N m/s"),
+    "command_timeout_s": (0.05, "realtime: hold (gravity + damping) after this long "
+                          "without a command [s, wall]"),
+    "lockstep_timeout_s": (1.0, "lockstep: wait this long for the command of a joint "
+                           "state before holding for one step [s, wall]"),
+    "hold_damping": ([10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0], "hold damping [N m s/rad]"),
+    "occlude_start_s": (-1.0, "fault injection: black images from this sim time [s] (<0: off)"),
+    "occlude_duration_s": (0.0, "fault injection: duration of the occlusion [s]"),
+    "base_frame": ("panda_link0", "world frame id {B}"),
+    "camera_frame": ("camera_color_optical_frame", "camera optical frame id"),
+}
+
+
+class ParameterError(ValueError):
+    """A parameter value the bridge cannot use."""
+
+
+def _reliable(depth):
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST)
+
+
+class SimBridge(Node):
+    """The bridge node; :meth:`run` is the physics loop (call it from the main thread)."""
+
+    def __init__(self):
+        super().__init__("sim_bridge")
+        for name, (default, desc) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=desc))
+        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self.p = p
+        self._check_parameters(p)
+        from clhbvs_ros.core.scenario import load_scenario
+        from clhbvs_ros.paths import config_path
+        from .physics import BridgePhysics
+        path = p["scenario"] or config_path("scenarios", "paper.yaml")
+        self.scenario = load_scenario(path)          # ScenarioError -> main() exits 2
+        self.phys = BridgePhysics(self.scenario, p["gravity_compensated_by_robot"],
+                                  p["hold_damping"], p["limit_torques"])
+        self.lock = threading.Lock()
+        self.names = [f"{p['joint_prefix']}joint{i}" for i in range(1, 8)]
+        self.frame_ticks = max(1, int(round(1.0 / (p["camera_rate_hz"] * self.phys.dt))))
+        # -- interfaces ------------------------------------------------------------------
+        self.pub_js = self.create_publisher(JointState, "/joint_states", _reliable(100))
+        self.pub_clock = self.create_publisher(Clock, "/clock", _reliable(10))
+        self.pub_img = self.create_publisher(Image, "/camera/color/image_raw", _reliable(5))
+        self.pub_info = self.create_publisher(CameraInfo, "/camera/color/camera_info",
+                                              _reliable(5))
+        self.pub_pose = self.create_publisher(PoseStamped, "/ground_truth/camera_pose",
+                                              _reliable(10))
+        self.pub_corners = self.create_publisher(PolygonStamped, "/ground_truth/tag_corners",
+                                                 _reliable(10))
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/sim/diagnostics", _reliable(5))
+        events = SubscriptionEventCallbacks(incompatible_type=self._on_incompatible_type)
+        self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command,
+                                 _reliable(10), event_callbacks=events)
+        self.create_service(Trigger, "/sim/reset", self._on_reset)
+        self.create_service(SetBool, "/sim/pause", self._on_pause)
+        self.create_timer(1.0, self._publish_diagnostics)
+        # -- state -------------------------------------------------------------------------
+        self.cmd_count = 0
+        self.cmd_event = threading.Condition(self.lock)
+        self.last_cmd_wall = None
+        self.rejected = 0
+        self.paused = False
+        self.reset_requested = False
+        self.hold_reported = False
+        self.stop = False
+        self.render_queue = queue.Queue(maxsize=1)
+        self.render_done = threading.Event()
+        self.render_done.set()
+        self.frames = 0
+        self.render_ms = []
+        self.steps_wall0 = None
+        self._js = JointState()
+        self._js.name = self.names
+        self._clock = Clock()
+        if not self.phys.corners_in_view():
+            c = self.phys.corners_in_camera()
+            self.get_logger().warning(f"tag is not (fully) in the camera's view at start: "
+                                      f"corner depths {np.round(c[:, 2], 3).tolist()} m")
+        self.get_logger().info(
+            f"sim_bridge: mode={p['mode']}, scenario={path}, camera {p['camera_rate_hz']} Hz "
+            f"{p['image_encoding']}, gravity_compensated_by_robot="
+            f"{p['gravity_compensated_by_robot']}")
+
+    @staticmethod
+    def _check_parameters(p):
+        if p["mode"] not in ("lockstep", "realtime"):
+            raise ParameterError(f"parameter mode = {p['mode']!r}: expected lockstep or realtime")
+        if p["image_encoding"] not in ("rgb8", "mono8"):
+            raise ParameterError(f"parameter image_encoding = {p['image_encoding']!r}: "
+                                 f"expected rgb8 or mono8")
+        for name in ("camera_rate_hz", "command_timeout_s", "lockstep_timeout_s"):
+            if not p[name] > 0:
+                raise ParameterError(f"parameter {name} = {p[name]!r}: must be > 0")
+        if len(p["hold_damping"]) != 7 or min(p["hold_damping"]) < 0:
+            raise ParameterError(f"parameter hold_damping = {list(p['hold_damping'])}: "
+                                 f"expected 7 values >= 0")
+
+    # -- callbacks (executor thread) ------------------------------------------------------
+    def _on_command(self, msg):
+        from .physics import CommandError
+        try:
+            with self.lock:
+                self.phys.set_command(msg.data)
+                self.cmd_count += 1
+                self.last_cmd_wall = time.monotonic()
+                self.hold_reported = False
+                self.cmd_event.notify_all()
+        except CommandError as exc:
+            self.rejected += 1
+            self.get_logger().error(f"{COMMAND_TOPIC}: {exc}; keeping the previous command",
+                                    throttle_duration_sec=1.0)
+            with self.lock:
+                self.cmd_count += 1            # answered (badly): lockstep goes on
+                self.cmd_event.notify_all()
+
+    def _on_incompatible_type(self, status):
+        types = {i.topic_type for i in self.get_publishers_info_by_topic(COMMAND_TOPIC)}
+        types.discard(COMMAND_TYPE)
+        self.get_logger().error(f"a publisher on {COMMAND_TOPIC} has type "
+                                f"{', '.join(sorted(types)) or '(unknown)'}, expected "
+                                f"{COMMAND_TYPE}; its messages are ignored")
+
+    def _on_reset(self, request, response):
+        with self.lock:
+            self.reset_requested = True
+        response.success = True
+        response.message = "reset to the initial configuration"
+        return response
+
+    def _on_pause(self, request, response):
+        self.paused = bool(request.data)
+        response.success = True
+        response.message = "paused" if self.paused else "running"
+        self.get_logger().info(f"simulation {response.message} at t = {self.phys.time:.3f} s")
+        return response
+
+    def _publish_diagnostics(self):
+        c = self.phys.limiter.counts
+        st = DiagnosticStatus(name="sim_bridge", hardware_id="mujoco")
+        st.level = DiagnosticStatus.OK
+        st.message = "holding" if self.phys.holding else "commanded"
+        vals = {"sim_time_s": f"{self.phys.time:.3f}", "steps": str(self.phys.steps),
+                "torque_clamps": str(c.torque.tolist()), "rate_clamps": str(c.rate.tolist()),
+                "rejected_commands": str(self.rejected), "frames": str(self.frames)}
+        if self.render_ms:
+            vals["render_ms_p50"] = f"{np.median(self.render_ms[-100:]):.2f}"
+        st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
+        msg = DiagnosticArray(status=[st])
+        msg.header.stamp = self._stamp(self.phys.time)
+        self.pub_diag.publish(msg)
+
+    # -- publishing ---------------------------------------------------------------------------
+    @staticmethod
+    def _stamp(t):
+        from builtin_interfaces.msg import Time
+        ns = int(round(t * 1e9))
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def _publish_state(self):
+        q, dq, eff = self.phys.joint_state()
+        stamp = self._stamp(self.phys.time)
+        js = self._js
+        js.header.stamp = stamp
+        js.position = q.tolist()
+        js.velocity = dq.tolist()
+        js.effort = eff.tolist()
+        self.pub_js.publish(js)
+        self._clock.clock = stamp
+        self.pub_clock.publish(self._clock)
+        return q
+
+    def _camera_info(self, stamp):
+        K = self.scenario.K
+        W, H = self.scenario.image_size
+        info = CameraInfo()
+        info.header.stamp = stamp
+        info.header.frame_id = self.p["camera_frame"]
+        info.width, info.height = W, H
+        info.distortion_model = "plumb_bob"
+        info.d = [0.0] * 5
+        info.k = K.ravel().tolist()
+        info.r = np.eye(3).ravel().tolist()
+        info.p = np.hstack([K, np.zeros((3, 1))]).ravel().tolist()
+        return info
+
+    def _render_loop(self):
+        """Render thread: owns the GL context and a copy of the state."""
+        from .physics import CameraRenderer
+        W, H = self.scenario.image_size
+        try:
+            cam = CameraRenderer(self.phys.model, W, H)
+        except Exception as exc:           # no EGL: say so once, keep physics running
+            self.get_logger().error(f"camera disabled: cannot create the renderer ({exc}); "
+                                    f"set MUJOCO_GL=egl and install libegl1")
+            return
+        occ_start = self.p["occlude_start_s"]
+        occ_end = occ_start + self.p["occlude_duration_s"]
+        mono = self.p["image_encoding"] == "mono8"
+        while not self.stop:
+            try:
+                qpos, t = self.render_queue.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            t0 = time.perf_counter()
+            img = cam.render(qpos, occlude=occ_start >= 0 and occ_start <= t < occ_end)
+            if mono:
+                img = np.ascontiguousarray(
+                    (img @ np.array([0.299, 0.587, 0.114])).round().astype(np.uint8))
+            stamp = self._stamp(t)
+            msg = Image()
+            msg.header.stamp = stamp
+            msg.header.frame_id = self.p["camera_frame"]
+            msg.height, msg.width = img.shape[0], img.shape[1]
+            msg.encoding = "mono8" if mono else "rgb8"
+            msg.step = msg.width * (1 if mono else 3)
+            msg.data = img.tobytes()
+            self.pub_img.publish(msg)
+            self.pub_info.publish(self._camera_info(stamp))
+            self._publish_ground_truth(qpos, stamp)
+            self.render_ms.append((time.perf_counter() - t0) * 1e3)
+            self.frames += 1
+            self.render_done.set()
+        cam.close()
+
+    def _publish_ground_truth(self, qpos, stamp):
+        import mujoco
+        d = mujoco.MjData(self.phys.model) if not hasattr(self, "_gt_data") else self._gt_data
+        self._gt_data = d
+        d.qpos[:] = qpos
+        b_R_c, b_t_c = self.phys.camera_pose(d)
+        q = np.zeros(4)
+        mujoco.mju_mat2Quat(q, b_R_c.ravel())
+        pose = PoseStamped()
+        pose.header.stamp = stamp
+        pose.header.frame_id = self.p["base_frame"]
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = b_t_c.tolist()
+        (pose.pose.orientation.w, pose.pose.orientation.x, pose.pose.orientation.y,
+         pose.pose.orientation.z) = q.tolist()
+        self.pub_pose.publish(pose)
+        poly = PolygonStamped()
+        poly.header.stamp = stamp
+        poly.header.frame_id = self.p["camera_frame"]
+        c_x = (self.scenario.corners_world - b_t_c) @ b_R_c
+        poly.polygon.points = [Point32(x=float(x), y=float(y), z=float(z)) for x, y, z in c_x]
+        self.pub_corners.publish(poly)
+
+    # -- the physics loop (main thread) ---------------------------------------------------------
+    def run(self):
+        """Step physics until shutdown, in lockstep or paced to the wall clock."""
+        render_thread = threading.Thread(target=self._render_loop, name="render", daemon=True)
+        render_thread.start()
+        lockstep = self.p["mode"] == "lockstep"
+        dt = self.phys.dt
+        log = self.get_logger()
+        wall0 = time.monotonic()
+        sim0 = self.phys.time
+        try:
+            while rclpy.ok() and not self.stop:
+                if self.reset_requested:
+                    with self.lock:
+                        self.phys.reset()
+                        self.reset_requested = False
+                        self.hold_reported = False
+                    self.render_done.wait(1.0)
+                    wall0, sim0 = time.monotonic(), 0.0
+                    log.info("reset to the initial configuration")
+                if self.paused:
+                    time.sleep(0.005)
+                    wall0, sim0 = time.monotonic(), self.phys.time
+                    continue
+                with self.lock:
+                    count = self.cmd_count
+                    qpos = self._publish_state()
+                if self.phys.steps % self.frame_ticks == 0:
+                    self._request_frame(qpos, lockstep)
+                if lockstep:
+                    if not rclpy.ok():
+                        break
+                    with self.lock:
+                        ok = self.cmd_event.wait_for(lambda: self.cmd_count > count,
+                                                     timeout=self.p["lockstep_timeout_s"])
+                        if not ok:
+                            self.phys.hold()
+                            self._report_hold("no command within lockstep_timeout_s")
+                        self.phys.step()
+                else:
+                    with self.lock:
+                        stale = self.last_cmd_wall is None or \
+                            time.monotonic() - self.last_cmd_wall > self.p["command_timeout_s"]
+                        if stale and not self.phys.holding:
+                            self.phys.hold()
+                        if stale:
+                            self._report_hold("no command for command_timeout_s")
+                        self.phys.step()
+                    target = wall0 + (self.phys.time - sim0)
+                    delay = target - time.monotonic()
+                    if delay > 0:
+                        time.sleep(delay)
+        finally:
+            self.stop = True
+            render_thread.join(timeout=2.0)
+
+    def _request_frame(self, qpos, wait):
+        if wait:
+            self.render_done.wait()
+            self.render_done.clear()
+            self.render_queue.put((qpos, self.phys.time))
+            self.render_done.wait()              # lockstep: the image is out before we step
+        else:
+            try:                                 # realtime: never stall physics
+                self.render_done.clear()
+                self.render_queue.put_nowait((qpos, self.phys.time))
+            except queue.Full:
+                pass
+
+    def _report_hold(self, why):
+        if not self.hold_reported:
+            self.hold_reported = True
+            self.get_logger().warning(f"holding (gravity compensation + damping) at "
+                                      f"t = {self.phys.time:.3f} s: {why}")
+
+
+def _spin(executor):
+    try:
+        executor.spin()
+    except (ExternalShutdownException, KeyboardInterrupt):
+        pass
+
+
+def main(args=None):
+    """Entry point: ``ros2 run clhbvs_ros sim_bridge --ros-args --params-file ...``."""
+    from clhbvs_ros.core.scenario import ScenarioError
+    from .scene import SceneError
+    argv = sys.argv if args is None else args
+    if "-h" in argv or "--help" in argv:
+        print("usage: sim_bridge [--ros-args --params-file config/sim_bridge.yaml "
+              "-p name:=value ...]\nparameters:")
+        for name, (default, desc) in PARAMETERS.items():
+            print(f"  {name} (default {default!r}): {desc}")
+        sys.exit(0)
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = SimBridge()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spin = threading.Thread(target=_spin, args=(executor,), daemon=True)
+        spin.start()
+        node.run()
+    except (ScenarioError, SceneError, ParameterError) as exc:
+        print(f"sim_bridge: error: {exc}", file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.stop = True
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.try_shutdown()
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,214 @@
+"""ROS-free physics of the bridge: the Panda in MuJoCo behind a franka_ros2-like contract.
+
+* Commands are 7 joint torques [N m]. With ``gravity_compensated_by_robot`` (default, like
+  libfranka) the simulator adds g(q) itself, so commands are torques without gravity;
+  otherwise commands are total torques.
+* Every command is clamped to the torque limits (87/87/87/87/12/12/12 N m) and rate
+  limited to 1000 N m/s, like the robot; each clamp is counted per joint.
+* A command of the wrong length or with NaN/inf is rejected (the last good one is kept).
+* Without a fresh command the arm *holds*: gravity compensation plus joint damping.
+"""
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from clhbvs_ros.core.robot_model import CameraMount, DTAU_MAX, TAU_MAX
+
+from .scene import build_scene, SCENE_GROUP
+
+
+class CommandError(ValueError):
+    """A rejected torque command (the message names what is wrong)."""
+
+
+@dataclass
+class ClampCounts:
+    """How many times each joint's command was clamped."""
+
+    torque: np.ndarray = field(default_factory=lambda: np.zeros(7, dtype=np.int64))
+    rate: np.ndarray = field(default_factory=lambda: np.zeros(7, dtype=np.int64))
+
+
+class TorqueLimiter:
+    """Clamp to ``tau_max`` [N m], then limit the change per step to ``dtau_max * dt``."""
+
+    def __init__(self, tau_max=TAU_MAX, dtau_max=DTAU_MAX, dt=0.001):
+        self.tau_max = np.asarray(tau_max, dtype=float)
+        self.step_max = np.asarray(dtau_max, dtype=float) * dt
+        self.counts = ClampCounts()
+        self.last = np.zeros(self.tau_max.size)
+
+    def reset(self, last=None):
+        """Forget the previous command (the rate limit starts from ``last`` or zero)."""
+        self.last = np.zeros(self.tau_max.size) if last is None else np.asarray(last, float)
+
+    def __call__(self, tau):
+        """Return the limited torque; updates the clamp counters."""
+        clamped = np.clip(tau, -self.tau_max, self.tau_max)
+        hit = clamped != tau
+        self.counts.torque += hit
+        lo, hi = self.last - self.step_max, self.last + self.step_max
+        limited = np.clip(clamped, lo, hi)
+        rate_hit = limited != clamped
+        self.counts.rate += rate_hit
+        self.last = limited
+        return limited, bool(hit.any() or rate_hit.any())
+
+
+def validate_command(values, n=7):
+    """Return the command as a float array, or raise CommandError naming the problem."""
+    try:
+        tau = np.asarray(values, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise CommandError("command is not numeric") from None
+    if tau.size != n:
+        raise CommandError(f"command has {tau.size} values, expected {n}")
+    bad = np.where(~np.isfinite(tau))[0]
+    if bad.size:
+        raise CommandError(f"command value {tau[bad[0]]} for joint {bad[0] + 1} is not finite")
+    return tau
+
+
+class BridgePhysics:
+    """The simulated arm, camera and ground truth, stepped one physics tick at a time.
+
+    Parameters
+    ----------
+    scenario : :class:`~clhbvs_ros.core.scenario.Scenario` (scene, camera, q0).
+    gravity_compensated_by_robot : True: add g(q) to commands (libfranka); False: commands
+        are total torques.
+    hold_damping : (7,) joint damping of the hold mode [N m s / rad].
+    limit_torques : apply the robot's torque and rate limits.
+
+    """
+
+    def __init__(self, scenario, gravity_compensated_by_robot=True,
+                 hold_damping=(10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0), limit_torques=True):
+        self.sc = scenario
+        self.model = build_scene(scenario)
+        self.data = mujoco.MjData(self.model)
+        self.dt = float(self.model.opt.timestep)
+        self.robot_comp = bool(gravity_compensated_by_robot)
+        self.hold_damping = np.asarray(hold_damping, dtype=float)
+        self.limit_torques = bool(limit_torques)
+        self.limiter = TorqueLimiter(dt=self.dt)
+        self.mount = CameraMount(scenario.e_R_c, scenario.e_t_c)
+        self.flange_id = self.model.body(scenario.ee_frame).id
+        # every body but the world is the robot's (desk and tag are world geoms)
+        self._robot_bodies = np.arange(1, self.model.nbody)
+        # actuator force limits are the limiter's job (it counts); MuJoCo must not clip
+        self.model.actuator_ctrllimited[:] = 0
+        self.model.jnt_actfrclimited[:] = 0
+        self.reset()
+
+    # -- state -------------------------------------------------------------------------
+    def reset(self, q=None):
+        """Back to q0 (or q) at rest, t = 0, no command (hold)."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = self.sc.q0 if q is None else q
+        mujoco.mj_forward(self.model, self.data)
+        self.command = None
+        self.holding = True
+        self.applied = np.zeros(7)
+        self.limiter.reset()
+        self.steps = 0
+
+    @property
+    def time(self):
+        """Simulated time [s]."""
+        return float(self.data.time)
+
+    def set_command(self, values):
+        """Store a new command (validated); raises CommandError and keeps the old one."""
+        self.command = validate_command(values)
+        self.holding = False
+
+    def hold(self):
+        """Switch to hold (gravity compensation + damping) until the next command."""
+        self.holding = True
+
+    def _set_gravcomp(self, on):
+        self.model.body_gravcomp[self._robot_bodies] = 1.0 if on else 0.0
+
+    def step(self):
+        """Apply the command (or the hold torque) for one tick and integrate."""
+        d = self.data
+        if self.holding or self.command is None:
+            tau = -self.hold_damping * d.qvel
+            gravcomp = True
+        else:
+            tau = self.command
+            gravcomp = self.robot_comp
+        if self.limit_torques:
+            tau, _ = self.limiter(tau)
+        self._set_gravcomp(gravcomp)
+        d.ctrl[:] = tau
+        self.applied = tau
+        mujoco.mj_step(self.model, d)
+        self.steps += 1
+
+    def joint_state(self):
+        """(q [rad], dq [rad/s], effort [N m]) after the last step.
+
+        effort is the total joint torque applied: command plus gravity compensation.
+        """
+        d = self.data
+        return d.qpos.copy(), d.qvel.copy(), self.applied + d.qfrc_gravcomp
+
+    # -- ground truth ------------------------------------------------------------------
+    def camera_pose(self, data=None):
+        """(b_R_c, b_t_c): camera optical frame in the world, at the current qpos."""
+        d = data or self.data
+        mujoco.mj_kinematics(self.model, d)
+        b_R_e = d.xmat[self.flange_id].reshape(3, 3)
+        return self.mount.camera_in_world(b_R_e, d.xpos[self.flange_id].copy())
+
+    def corners_in_camera(self, data=None):
+        """(N, 3) tag corners Q1..Q4 in the camera optical frame [m] (z = true depth)."""
+        b_R_c, b_t_c = self.camera_pose(data)
+        return (self.sc.corners_world - b_t_c) @ b_R_c
+
+    def corners_in_view(self, data=None, margin_px=0.0):
+        """True when all tag corners project inside the image, in front of the camera."""
+        c_x = self.corners_in_camera(data)
+        if np.any(c_x[:, 2] <= 0):
+            return False
+        p = c_x @ self.sc.K.T
+        uv = p[:, :2] / p[:, 2:3]
+        W, H = self.sc.image_size
+        return bool(np.all(uv >= margin_px) and np.all(uv[:, 0] <= W - 1 - margin_px)
+                    and np.all(uv[:, 1] <= H - 1 - margin_px))
+
+
+class CameraRenderer:
+    """Renders the eye-in-hand camera from a *copy* of the state (own MjData, own GL context).
+
+    Create it in the thread that renders: an OpenGL context belongs to its thread.
+    """
+
+    def __init__(self, model, width, height, camera="camera_color"):
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.renderer = mujoco.Renderer(model, height, width)
+        self.camera = camera
+        self.option = mujoco.MjvOption()
+        for g in range(len(self.option.geomgroup)):
+            self.option.geomgroup[g] = 1 if g == SCENE_GROUP else 0
+
+    def render(self, qpos, occlude=False):
+        """RGB image (H, W, 3) uint8 of the camera at joint positions qpos."""
+        d = self.data
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(self.model, d)      # poses lag qpos after mj_step otherwise
+        mujoco.mj_camlight(self.model, d)
+        self.renderer.update_scene(d, camera=self.camera, scene_option=self.option)
+        img = self.renderer.render()
+        if occlude:
+            img[:] = 0
+        return img
+
+    def close(self):
+        """Release the GL context."""
+        self.renderer.close()
