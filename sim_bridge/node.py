@@ -8,6 +8,7 @@ See README "sim_bridge" for every parameter.
 """
 
 import queue
+import signal
 import sys
 import threading
 import time
@@ -15,6 +16,7 @@ import time
 import numpy as np
 
 import rclpy
+import rclpy.signals
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -98,11 +100,14 @@ class SimBridge(Node):
         self.create_service(Trigger, "/sim/reset", self._on_reset)
         self.create_service(SetBool, "/sim/pause", self._on_pause)
         self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(0.5, self._check_command_publishers)
         # -- state -------------------------------------------------------------------------
         self.cmd_count = 0
         self.cmd_event = threading.Condition(self.lock)
         self.last_cmd_wall = None
         self.rejected = 0
+        self._last_error = {}
+        self._wrong_types = set()
         self.paused = False
         self.reset_requested = False
         self.hold_reported = False
@@ -151,18 +156,32 @@ class SimBridge(Node):
                 self.cmd_event.notify_all()
         except CommandError as exc:
             self.rejected += 1
-            self.get_logger().error(f"{COMMAND_TOPIC}: {exc}; keeping the previous command",
-                                    throttle_duration_sec=1.0)
+            self._error_throttled(f"{COMMAND_TOPIC}: {exc}; keeping the previous command "
+                                  f"({self.rejected} rejected so far)", key=str(exc))
             with self.lock:
                 self.cmd_count += 1            # answered (badly): lockstep goes on
                 self.cmd_event.notify_all()
 
+    def _error_throttled(self, text, key, period=1.0):
+        """Log an error at most once per period for each distinct reason ``key``."""
+        now = time.monotonic()
+        if now - self._last_error.get(key, -1e9) >= period:
+            self._last_error[key] = now
+            self.get_logger().error(text)
+
     def _on_incompatible_type(self, status):
-        types = {i.topic_type for i in self.get_publishers_info_by_topic(COMMAND_TOPIC)}
-        types.discard(COMMAND_TYPE)
-        self.get_logger().error(f"a publisher on {COMMAND_TOPIC} has type "
-                                f"{', '.join(sorted(types)) or '(unknown)'}, expected "
-                                f"{COMMAND_TYPE}; its messages are ignored")
+        self._check_command_publishers()
+
+    def _check_command_publishers(self):
+        """Name every publisher of a wrong type on the command topic (once each)."""
+        for info in self.get_publishers_info_by_topic(COMMAND_TOPIC):
+            key = (info.node_namespace, info.node_name, info.topic_type)
+            if info.topic_type != COMMAND_TYPE and key not in self._wrong_types:
+                self._wrong_types.add(key)
+                self.get_logger().error(
+                    f"publisher {info.node_namespace.rstrip('/')}/{info.node_name} on "
+                    f"{COMMAND_TOPIC} has type {info.topic_type}, expected {COMMAND_TYPE}; "
+                    f"its messages are ignored")
 
     def _on_reset(self, request, response):
         with self.lock:
@@ -298,6 +317,8 @@ class SimBridge(Node):
         log = self.get_logger()
         wall0 = time.monotonic()
         sim0 = self.phys.time
+        if lockstep:
+            self._wait_for_partner()
         try:
             while rclpy.ok() and not self.stop:
                 if self.reset_requested:
@@ -344,6 +365,19 @@ class SimBridge(Node):
             self.stop = True
             render_thread.join(timeout=2.0)
 
+    def _wait_for_partner(self):
+        """Lockstep: start once a controller listens to joint states and commands."""
+        said = False
+        while rclpy.ok() and not self.stop:
+            if self.pub_js.get_subscription_count() > 0 and \
+                    self.count_publishers(COMMAND_TOPIC) > 0:
+                return
+            if not said:
+                self.get_logger().info("lockstep: waiting for a subscriber of /joint_states "
+                                       f"and a publisher on {COMMAND_TOPIC}")
+                said = True
+            time.sleep(0.01)
+
     def _request_frame(self, qpos, wait):
         if wait:
             self.render_done.wait()
@@ -382,9 +416,16 @@ def main(args=None):
         for name, (default, desc) in PARAMETERS.items():
             print(f"  {name} (default {default!r}): {desc}")
         sys.exit(0)
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = None
     code = 0
+
+    def _stop(signum, frame):       # SIGINT / SIGTERM: leave the loop, clean up, exit 0
+        if node is not None:
+            node.stop = True
+        rclpy.try_shutdown()
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
     try:
         node = SimBridge()
         executor = SingleThreadedExecutor()

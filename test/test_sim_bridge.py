@@ -1,0 +1,302 @@
+"""sim_bridge: physics contract (no ROS), rendered images, and the node over ROS."""
+
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import PAPER_SCENARIO
+from ros_helpers import domain_id, Proc, spin_until
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+# -- physics, no ROS ---------------------------------------------------------------------
+def test_gravity_holding(paper):
+    from sim_bridge.physics import BridgePhysics
+    for robot_comp, falls in ((True, False), (False, True)):
+        b = BridgePhysics(paper, gravity_compensated_by_robot=robot_comp)
+        for _ in range(5000):                        # 5 s of zero commands
+            b.set_command(np.zeros(7))
+            b.step()
+        drift = np.abs(b.joint_state()[0] - paper.q0).max()
+        if falls:
+            assert drift > 0.1
+        else:
+            assert drift < 1e-6
+
+
+def test_hold_mode_keeps_the_arm_without_commands(paper):
+    from sim_bridge.physics import BridgePhysics
+    b = BridgePhysics(paper, gravity_compensated_by_robot=False)
+    for _ in range(2000):
+        b.step()                                     # never commanded: hold
+    assert np.abs(b.joint_state()[0] - paper.q0).max() < 1e-6
+
+
+def test_torque_and_rate_limits_like_the_robot():
+    from sim_bridge.physics import TorqueLimiter
+    lim = TorqueLimiter(dt=0.001)
+    out, hit = lim(np.array([200.0, 0, 0, 0, 0, 0, -50.0]))
+    assert hit and np.allclose(out, [1.0, 0, 0, 0, 0, 0, -1.0])      # 1000 N m/s * 1 ms
+    for _ in range(200):
+        out, _ = lim(np.array([200.0, 0, 0, 0, 0, 0, -50.0]))
+    assert np.allclose(out, [87.0, 0, 0, 0, 0, 0, -12.0])
+    assert lim.counts.torque[0] == 201 and lim.counts.torque[6] == 201
+    # ramps of 1 N m per step: the last step lands on the limit without clipping
+    assert lim.counts.rate[0] == 86 and lim.counts.rate[6] == 11
+
+
+@pytest.mark.parametrize("cmd, needle", [([0.0] * 6, "6 values"), ([0.0] * 8, "8 values"),
+                                          ([0, 0, float("nan"), 0, 0, 0, 0], "joint 3"),
+                                          ([0, 0, 0, 0, 0, 0, float("inf")], "joint 7")])
+def test_bad_commands_are_rejected_with_a_reason(paper, cmd, needle):
+    from sim_bridge.physics import BridgePhysics, CommandError
+    b = BridgePhysics(paper)
+    b.set_command(np.full(7, 0.5))
+    with pytest.raises(CommandError, match=needle):
+        b.set_command(cmd)
+    assert np.allclose(b.command, 0.5)               # the last good command is kept
+
+
+def test_physics_is_deterministic(paper):
+    from sim_bridge.physics import BridgePhysics
+    runs = []
+    for _ in range(2):
+        b = BridgePhysics(paper)
+        qs = []
+        for k in range(1500):
+            b.set_command(2.0 * np.sin(0.01 * k + np.arange(7)))
+            b.step()
+            qs.append(b.joint_state()[0])
+        runs.append(np.array(qs))
+    assert np.array_equal(runs[0], runs[1])
+
+
+def test_rendered_tag_corners_match_the_ideal_projection(paper):
+    """AprilTag corners in rendered frames lie within 0.1 px (mean) of K c_x."""
+    import apriltag
+    from clhbvs_ros.core.geometry import project
+    from sim_bridge.physics import BridgePhysics, CameraRenderer
+    b = BridgePhysics(paper)
+    cam = CameraRenderer(b.model, *paper.image_size)
+    det = apriltag.apriltag("tag36h11")
+    errors = []
+    for q in [paper.q0, *paper.references.values()]:
+        img = cam.render(q)
+        gray = np.ascontiguousarray(img @ np.array([0.299, 0.587, 0.114])).astype(np.uint8)
+        found = det.detect(gray)
+        assert len(found) == 1 and found[0]["id"] == paper.tag_id
+        corners = np.array(found[0]["lb-rb-rt-lt"]) - 0.5      # pixel-centre convention
+        b.data.qpos[:] = q
+        truth = project(paper.K, b.corners_in_camera())
+        errors.append(np.linalg.norm(corners - truth, axis=1))   # Q1..Q4 in detector order
+    errors = np.concatenate(errors)
+    assert errors.mean() <= 0.1, errors
+    assert errors.max() <= 0.3, errors
+    cam.close()
+
+
+def test_camera_intrinsics_are_exact(paper):
+    from sim_bridge.physics import BridgePhysics
+    from sim_bridge.scene import camera_intrinsics
+    K = camera_intrinsics(BridgePhysics(paper).model)
+    assert np.allclose(K, paper.K, atol=1e-4)
+
+
+# -- the node over ROS -------------------------------------------------------------------
+@pytest.fixture
+def ros_node():
+    import rclpy
+    from rclpy.node import Node
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain_id())
+    node = Node("test_client", context=ctx)
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    node.spin = lambda pred, timeout: _spin(ex, pred, timeout)
+    yield node
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
+def _spin(ex, pred, timeout):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and not pred():
+        ex.spin_once(timeout_sec=0.01)
+    return pred()
+
+
+class Client:
+    """Answers every joint state with a command from ``policy(k)`` (lockstep partner)."""
+
+    def __init__(self, node, policy, n_max):
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+        self.msgs = []
+        self.policy = policy
+        self.n_max = n_max
+        self.pub = node.create_publisher(Float64MultiArray, "/effort_controller/commands", 10)
+        self.cmd = Float64MultiArray()
+        node.create_subscription(JointState, "/joint_states", self.on_js, 100)
+
+    def on_js(self, msg):
+        k = len(self.msgs)
+        self.msgs.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
+                          tuple(msg.position), tuple(msg.velocity), tuple(msg.effort)))
+        if k < self.n_max:
+            self.cmd.data = self.policy(k)
+            self.pub.publish(self.cmd)
+
+
+def _lockstep_run(ros_node, tmp_path, tag, n=600):
+    bridge = Proc("sim_bridge", "-p", "mode:=lockstep", "-p", "lockstep_timeout_s:=5.0",
+                  log_path=tmp_path / f"bridge_{tag}.log")
+    try:
+        client = Client(ros_node, lambda k: [1.5 * np.sin(0.02 * k + j) for j in range(7)], n)
+        assert ros_node.spin(lambda: len(client.msgs) > n, 60.0), bridge.output()
+        return client.msgs[:n]
+    finally:
+        assert bridge.stop() == 0
+
+
+def test_lockstep_runs_are_bit_identical(ros_node, tmp_path):
+    a = _lockstep_run(ros_node, tmp_path, "a")
+    b = _lockstep_run(ros_node, tmp_path, "b")
+    assert [m[0] for m in a] == [k * 1_000_000 for k in range(len(a))]    # sim-time stamps
+    assert a == b
+
+
+def test_bad_messages_leave_the_node_running_and_the_arm_held(ros_node, tmp_path):
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    bridge = Proc("sim_bridge", "-p", "mode:=realtime", log_path=tmp_path / "bridge.log")
+    try:
+        got = []
+        ros_node.create_subscription(JointState, "/joint_states",
+                                     lambda m: got.append(np.array(m.position)), 100)
+        pub = ros_node.create_publisher(Float64MultiArray, "/effort_controller/commands", 10)
+        assert ros_node.spin(lambda: len(got) > 50, 30.0), bridge.output()
+        for data in ([1.0] * 3, [0.0, float("nan"), 0, 0, 0, 0, 0]):
+            pub.publish(Float64MultiArray(data=data))
+            ros_node.spin(lambda: False, 0.3)
+        # a std_msgs/String publisher on the command topic, from another process
+        code = ("import rclpy, time; from std_msgs.msg import String; rclpy.init(); "
+                "n = rclpy.create_node('wrong_type'); "
+                "p = n.create_publisher(String, '/effort_controller/commands', 10); "
+                "[(p.publish(String(data='hello')), time.sleep(0.1)) for _ in range(30)]")
+        wrong = subprocess.Popen([sys.executable, "-c", code],
+                                 env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id())))
+        n0 = len(got)
+        assert ros_node.spin(lambda: len(got) > n0 + 500, 10.0)          # still publishing
+        out = bridge.output()
+        assert "command has 3 values, expected 7" in out
+        assert "for joint 2 is not finite" in out
+        assert bridge.wait_for("has type std_msgs/msg/String", 10.0), bridge.output()
+        assert np.abs(got[-1] - np.array(yaml.safe_load(open(PAPER_SCENARIO))
+                                         ["scenario"]["robot"]["q0"])).max() < 1e-3
+        assert bridge.alive()
+        wrong.wait(timeout=20)
+    finally:
+        assert bridge.stop() == 0
+
+
+def test_images_camera_info_clock_and_ground_truth(ros_node, tmp_path):
+    from geometry_msgs.msg import PolygonStamped
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import CameraInfo, Image
+    bridge = Proc("sim_bridge", "-p", "mode:=realtime", "-p", "image_encoding:=mono8",
+                  log_path=tmp_path / "bridge.log")
+    try:
+        got = {"img": [], "info": [], "clock": [], "corners": []}
+        ros_node.create_subscription(Image, "/camera/color/image_raw",
+                                     lambda m: got["img"].append(m), 5)
+        ros_node.create_subscription(CameraInfo, "/camera/color/camera_info",
+                                     lambda m: got["info"].append(m), 5)
+        ros_node.create_subscription(Clock, "/clock", lambda m: got["clock"].append(m), 10)
+        ros_node.create_subscription(PolygonStamped, "/ground_truth/tag_corners",
+                                     lambda m: got["corners"].append(m), 5)
+        assert ros_node.spin(lambda: all(len(v) >= 3 for v in got.values()), 30.0), \
+            bridge.output()
+        img, info = got["img"][-1], got["info"][-1]
+        assert img.encoding == "mono8" and (img.width, img.height) == (640, 480)
+        assert len(img.data) == 640 * 480
+        assert img.header.frame_id == "camera_color_optical_frame"
+        assert np.allclose(np.array(info.k).reshape(3, 3),
+                           [[612, 0, 322], [0, 612, 234], [0, 0, 1]])
+        depths = [p.z for p in got["corners"][-1].polygon.points]
+        assert len(depths) == 4 and all(0.3 < z < 0.8 for z in depths)
+        stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in got["img"]]
+        assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    finally:
+        assert bridge.stop() == 0
+
+
+def test_reset_and_pause_services(ros_node, tmp_path):
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from std_srvs.srv import SetBool, Trigger
+    bridge = Proc("sim_bridge", "-p", "mode:=realtime", "-p", "command_timeout_s:=10.0",
+                  log_path=tmp_path / "bridge.log")
+    try:
+        got = []
+        ros_node.create_subscription(JointState, "/joint_states",
+                                     lambda m: got.append(m), 100)
+        pub = ros_node.create_publisher(Float64MultiArray, "/effort_controller/commands", 10)
+        assert ros_node.spin(lambda: len(got) > 10, 30.0), bridge.output()
+        pub.publish(Float64MultiArray(data=[3.0, 0, 0, 0, 0, 0, 0]))
+        ros_node.spin(lambda: False, 0.5)
+        moved = got[-1].position[0]
+        assert abs(moved - 0.349) > 1e-3
+        pause = ros_node.create_client(SetBool, "/sim/pause")
+        assert pause.wait_for_service(timeout_sec=10.0)
+        fut = pause.call_async(SetBool.Request(data=True))
+        assert ros_node.spin(fut.done, 10.0) and fut.result().success
+        ros_node.spin(lambda: False, 0.2)
+        n = len(got)
+        ros_node.spin(lambda: False, 0.5)
+        assert len(got) == n                                   # paused: nothing new
+        fut = pause.call_async(SetBool.Request(data=False))
+        assert ros_node.spin(fut.done, 10.0)
+        reset = ros_node.create_client(Trigger, "/sim/reset")
+        fut = reset.call_async(Trigger.Request())
+        assert ros_node.spin(fut.done, 10.0) and fut.result().success
+        assert ros_node.spin(lambda: got[-1].header.stamp.sec == 0
+                             and got[-1].header.stamp.nanosec < 50_000_000, 10.0)
+        assert abs(got[-1].position[0] - 0.349) < 1e-3
+    finally:
+        assert bridge.stop() == 0
+
+
+def test_unreadable_scene_exits_2_with_one_line(tmp_path):
+    bridge = Proc("sim_bridge", "-p", f"scenario:={tmp_path / 'missing.yaml'}",
+                  log_path=tmp_path / "bridge.log")
+    bridge.p.wait(timeout=30)
+    out = bridge.output()
+    assert bridge.stop() == 2
+    errors = [ln for ln in out.splitlines() if "error" in ln.lower()]
+    assert len(errors) == 1 and "cannot read scenario file" in errors[0]
+    assert "Traceback" not in out
+
+
+def test_tag_outside_the_view_at_start_is_reported(tmp_path):
+    d = yaml.safe_load(open(PAPER_SCENARIO))
+    d["scenario"]["tag"]["corners_world"] = [[x + 2.0, y, z] for x, y, z in
+                                             d["scenario"]["tag"]["corners_world"]]
+    d["scenario"]["robot"]["model"] = os.path.join(
+        os.path.dirname(PAPER_SCENARIO), "..", "..", "clhbvs_ros", "models", "panda.xml")
+    f = tmp_path / "away.yaml"
+    f.write_text(yaml.safe_dump(d))
+    bridge = Proc("sim_bridge", "-p", f"scenario:={f}", "-p", "mode:=realtime",
+                  log_path=tmp_path / "bridge.log")
+    try:
+        assert bridge.wait_for("tag is not (fully) in the camera's view at start", 30.0), \
+            bridge.output()
+        assert bridge.alive()
+    finally:
+        assert bridge.stop() == 0
