@@ -35,7 +35,8 @@ COMMAND_TYPE = "std_msgs/msg/Float64MultiArray"
 PARAMETERS = {
     # name: (default, description)
     "scenario": ("", "scenario YAML; empty: the package's config/scenarios/paper.yaml"),
-    "mode": ("lockstep", "lockstep (step after each command; deterministic) or realtime"),
+    "mode": ("lockstep", "lockstep (step after each command; deterministic), realtime "
+             "(paced to the wall clock) or freerun (as fast as possible; benchmarks)"),
     "camera_rate_hz": (30.0, "image rate [Hz]"),
     "image_encoding": ("rgb8", "rgb8 or mono8"),
     "joint_prefix": ("panda_", "joint name prefix (fr3_ on an FR3)"),
@@ -132,8 +133,9 @@ class SimBridge(Node):
 
     @staticmethod
     def _check_parameters(p):
-        if p["mode"] not in ("lockstep", "realtime"):
-            raise ParameterError(f"parameter mode = {p['mode']!r}: expected lockstep or realtime")
+        if p["mode"] not in ("lockstep", "realtime", "freerun"):
+            raise ParameterError(f"parameter mode = {p['mode']!r}: expected lockstep, realtime "
+                                 f"or freerun")
         if p["image_encoding"] not in ("rgb8", "mono8"):
             raise ParameterError(f"parameter image_encoding = {p['image_encoding']!r}: "
                                  f"expected rgb8 or mono8")
@@ -313,7 +315,7 @@ class SimBridge(Node):
         render_thread = threading.Thread(target=self._render_loop, name="render", daemon=True)
         render_thread.start()
         lockstep = self.p["mode"] == "lockstep"
-        dt = self.phys.dt
+        freerun = self.p["mode"] == "freerun"
         log = self.get_logger()
         wall0 = time.monotonic()
         sim0 = self.phys.time
@@ -357,6 +359,8 @@ class SimBridge(Node):
                         if stale:
                             self._report_hold("no command for command_timeout_s")
                         self.phys.step()
+                    if freerun:
+                        continue
                     target = wall0 + (self.phys.time - sim0)
                     delay = target - time.monotonic()
                     if delay > 0:

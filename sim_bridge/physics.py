@@ -126,7 +126,7 @@ class BridgePhysics:
         self.holding = False
 
     def hold(self):
-        """Switch to hold (gravity compensation + damping) until the next command."""
+        """Switch to the hold mode (gravity compensation + damping) until a new command."""
         self.holding = True
 
     def _set_gravcomp(self, on):
@@ -171,7 +171,7 @@ class BridgePhysics:
         return (self.sc.corners_world - b_t_c) @ b_R_c
 
     def corners_in_view(self, data=None, margin_px=0.0):
-        """True when all tag corners project inside the image, in front of the camera."""
+        """Return True when all tag corners project inside the image, in front of it."""
         c_x = self.corners_in_camera(data)
         if np.any(c_x[:, 2] <= 0):
             return False

@@ -40,7 +40,8 @@ def tag_texture(family, tag_id, margin_cells=MARGIN_CELLS, px_per_cell=_PX_PER_C
     marker = cv2.aruco.generateImageMarker(dictionary, int(tag_id), side, borderBits=1)
     pad = margin_cells * px_per_cell
     img = cv2.copyMakeBorder(marker, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=255)
-    return np.ascontiguousarray(np.repeat(img[:, :, None], 3, axis=2)), cells / (cells + 2 * margin_cells)
+    rgb = np.ascontiguousarray(np.repeat(img[:, :, None], 3, axis=2))
+    return rgb, cells / (cells + 2 * margin_cells)
 
 
 def _quat_from_matrix(R):
@@ -137,4 +138,3 @@ def camera_intrinsics(model, name="camera_color"):
     py = model.cam_intrinsic[cid][3] / model.cam_sensorsize[cid][1] * H
     return np.array([[fx, 0.0, (W - 1) / 2.0 - px], [0.0, fy, (H - 1) / 2.0 - py],
                      [0.0, 0.0, 1.0]])
-

@@ -6,7 +6,7 @@ import sys
 
 from conftest import ROOT
 
-PY_DIRS = ["clhbvs_ros", "test", "setup.py"]
+PY_DIRS = ["clhbvs_ros", "sim_bridge", "test", "setup.py"]
 
 
 def test_flake8():
@@ -18,8 +18,8 @@ def test_flake8():
 def test_pep257():
     # ament_pep257's default convention: pep257 without D203, D212, D404.
     r = subprocess.run([sys.executable, "-m", "pydocstyle", "--convention=pep257",
-                        "--add-ignore=D203,D212,D404,D105,D107", "clhbvs_ros"], cwd=ROOT,
-                       capture_output=True, text=True)
+                        "--add-ignore=D203,D212,D404,D105,D107", "clhbvs_ros", "sim_bridge"],
+                       cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
 
 

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from conftest import PAPER_SCENARIO
-from ros_helpers import domain_id, Proc, spin_until
+from ros_helpers import domain_id, Proc
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -51,9 +51,10 @@ def test_torque_and_rate_limits_like_the_robot():
     assert lim.counts.rate[0] == 86 and lim.counts.rate[6] == 11
 
 
-@pytest.mark.parametrize("cmd, needle", [([0.0] * 6, "6 values"), ([0.0] * 8, "8 values"),
-                                          ([0, 0, float("nan"), 0, 0, 0, 0], "joint 3"),
-                                          ([0, 0, 0, 0, 0, 0, float("inf")], "joint 7")])
+@pytest.mark.parametrize("cmd, needle", [
+    ([0.0] * 6, "6 values"), ([0.0] * 8, "8 values"),
+    ([0, 0, float("nan"), 0, 0, 0, 0], "joint 3"), ([0, 0, 0, 0, 0, 0, float("inf")], "joint 7"),
+])
 def test_bad_commands_are_rejected_with_a_reason(paper, cmd, needle):
     from sim_bridge.physics import BridgePhysics, CommandError
     b = BridgePhysics(paper)

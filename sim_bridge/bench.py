@@ -1,0 +1,117 @@
+"""Benchmarks of the bridge; prints figures next to their goals.
+
+Usage (environment of .venv/env.sh): ``python -m sim_bridge.bench [--seconds S]``
+
+* render time of one 640x480 frame (no shadows, no MSAA);
+* free-run real-time factor of the bridge process with the camera at 30 Hz: physics,
+  /joint_states, /clock and images published as fast as the machine allows (goal >= 1.0,
+  i.e. the realtime mode can keep the wall clock);
+* lockstep steps per second with a trivial controller in another process (answers each
+  joint state with zero torques).
+"""
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+_LIB = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "install",
+                    "clhbvs_ros", "lib", "clhbvs_ros")
+
+
+def bench_render(n=60):
+    """Median and p99 render time [ms] of the eye-in-hand camera."""
+    from clhbvs_ros.core.scenario import load_scenario
+    from clhbvs_ros.paths import config_path
+    from .physics import BridgePhysics, CameraRenderer
+    sc = load_scenario(config_path("scenarios", "paper.yaml"))
+    phys = BridgePhysics(sc)
+    cam = CameraRenderer(phys.model, *sc.image_size)
+    cam.render(sc.q0)
+    times = []
+    for k in range(n):
+        t0 = time.perf_counter()
+        cam.render(sc.q0 + 0.001 * k)
+        times.append(time.perf_counter() - t0)
+    cam.close()
+    return float(np.median(times) * 1e3), float(np.percentile(times, 99) * 1e3)
+
+
+def _bridge(mode, log):
+    exe = os.environ.get("CLHBVS_SIM_BRIDGE", os.path.join(_LIB, "sim_bridge"))
+    return subprocess.Popen([exe, "--ros-args", "-p", f"mode:={mode}"], stdout=log,
+                            stderr=subprocess.STDOUT)
+
+
+def _measure(mode, seconds, answer):
+    import rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import Image, JointState
+    from std_msgs.msg import Float64MultiArray
+    rclpy.init()
+    node = Node("bridge_bench")
+    state = {"js": [], "img": 0}
+    pub = node.create_publisher(Float64MultiArray, "/effort_controller/commands", 10)
+    zero = Float64MultiArray(data=[0.0] * 7)
+
+    def on_js(msg):
+        state["js"].append((time.monotonic(), msg.header.stamp.sec
+                            + 1e-9 * msg.header.stamp.nanosec))
+        if answer:
+            pub.publish(zero)
+
+    node.create_subscription(JointState, "/joint_states", on_js, 1000)
+    node.create_subscription(Image, "/camera/color/image_raw",
+                             lambda m: state.__setitem__("img", state["img"] + 1), 5)
+    with open(os.devnull, "w") as log:
+        proc = _bridge(mode, log)
+        try:
+            end = time.monotonic() + 30.0
+            while not state["js"] and time.monotonic() < end:
+                rclpy.spin_once(node, timeout_sec=0.05)
+            t_start = time.monotonic()
+            n0, img0 = len(state["js"]), state["img"]
+            while time.monotonic() - t_start < seconds:
+                rclpy.spin_once(node, timeout_sec=0.01)
+        finally:
+            proc.send_signal(2)
+            proc.wait(timeout=10)
+    js = state["js"][n0:]
+    node.destroy_node()
+    rclpy.shutdown()
+    if len(js) < 2:
+        return None
+    wall = js[-1][0] - js[0][0]
+    sim = js[-1][1] - js[0][1]
+    return {"rtf": sim / wall, "steps_per_s": (len(js) - 1) / wall,
+            "images_per_s": (state["img"] - img0) / seconds}
+
+
+def main(argv=None):
+    """Run the three benchmarks and print one line each."""
+    ap = argparse.ArgumentParser(prog="python -m sim_bridge.bench")
+    ap.add_argument("--seconds", type=float, default=10.0, help="length of each ROS run")
+    args = ap.parse_args(argv)
+    p50, p99 = bench_render()
+    print(f"render 640x480: p50 {p50:.1f} ms, p99 {p99:.1f} ms")
+    free = _measure("freerun", args.seconds, answer=False)
+    if free is None:
+        print("free-run: no joint states received")
+        return 1
+    print(f"free-run with 30 Hz camera: real-time factor {free['rtf']:.2f} "
+          f"({free['steps_per_s']:.0f} steps/s received, {free['images_per_s']:.0f} images per "
+          f"wall s)   [goal >= 1.0]")
+    lock = _measure("lockstep", args.seconds, answer=True)
+    if lock is None:
+        print("lockstep: no joint states received")
+        return 1
+    print(f"lockstep with a trivial controller process: {lock['steps_per_s']:.0f} steps/s "
+          f"(real-time factor {lock['rtf']:.2f})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
