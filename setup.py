@@ -40,6 +40,9 @@ setup(
         "console_scripts": [
             "simulate = clhbvs_ros.simulate:main_cli",
             "sim_bridge = sim_bridge.node:main",
+            "feature_node = clhbvs_ros.nodes.feature_node:main",
+            "homography_node = clhbvs_ros.nodes.homography_node:main",
+            "teach_reference = clhbvs_ros.nodes.teach_reference:main",
         ],
     },
 )

@@ -40,6 +40,8 @@ PARAMETERS = {
     "camera_rate_hz": (30.0, "image rate [Hz]"),
     "image_encoding": ("rgb8", "rgb8 or mono8"),
     "joint_prefix": ("panda_", "joint name prefix (fr3_ on an FR3)"),
+    "initial_pose": ("", "start (and reset) at this reference of the scenario (e.g. pose1); "
+                     "empty: the scenario's q0"),
     "gravity_compensated_by_robot": (True, "add g(q) to commands like libfranka (true) or "
                                      "take total torques (false)"),
     "limit_torques": (True, "clamp to 87/87/87/87/12/12/12 N m and 1000 N m/s"),
@@ -79,8 +81,13 @@ class SimBridge(Node):
         from .physics import BridgePhysics
         path = p["scenario"] or config_path("scenarios", "paper.yaml")
         self.scenario = load_scenario(path)          # ScenarioError -> main() exits 2
+        if p["initial_pose"] and p["initial_pose"] not in self.scenario.references:
+            raise ParameterError(f"parameter initial_pose = {p['initial_pose']!r} is not a "
+                                 f"reference of the scenario "
+                                 f"({', '.join(self.scenario.references)})")
         self.phys = BridgePhysics(self.scenario, p["gravity_compensated_by_robot"],
-                                  p["hold_damping"], p["limit_torques"])
+                                  p["hold_damping"], p["limit_torques"],
+                                  q0=self.scenario.references.get(p["initial_pose"]))
         self.lock = threading.Lock()
         self.names = [f"{p['joint_prefix']}joint{i}" for i in range(1, 8)]
         self.frame_ticks = max(1, int(round(1.0 / (p["camera_rate_hz"] * self.phys.dt))))

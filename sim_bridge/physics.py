@@ -81,11 +81,13 @@ class BridgePhysics:
         are total torques.
     hold_damping : (7,) joint damping of the hold mode [N m s / rad].
     limit_torques : apply the robot's torque and rate limits.
+    q0 : initial joint configuration (default: the scenario's).
 
     """
 
     def __init__(self, scenario, gravity_compensated_by_robot=True,
-                 hold_damping=(10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0), limit_torques=True):
+                 hold_damping=(10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0), limit_torques=True,
+                 q0=None):
         self.sc = scenario
         self.model = build_scene(scenario)
         self.data = mujoco.MjData(self.model)
@@ -93,6 +95,7 @@ class BridgePhysics:
         self.robot_comp = bool(gravity_compensated_by_robot)
         self.hold_damping = np.asarray(hold_damping, dtype=float)
         self.limit_torques = bool(limit_torques)
+        self.q0 = np.asarray(scenario.q0 if q0 is None else q0, dtype=float)
         self.limiter = TorqueLimiter(dt=self.dt)
         self.mount = CameraMount(scenario.e_R_c, scenario.e_t_c)
         self.flange_id = self.model.body(scenario.ee_frame).id
@@ -105,9 +108,9 @@ class BridgePhysics:
 
     # -- state -------------------------------------------------------------------------
     def reset(self, q=None):
-        """Back to q0 (or q) at rest, t = 0, no command (hold)."""
+        """Back to the initial configuration (or q) at rest, t = 0, no command (hold)."""
         mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[:] = self.sc.q0 if q is None else q
+        self.data.qpos[:] = self.q0 if q is None else q
         mujoco.mj_forward(self.model, self.data)
         self.command = None
         self.holding = True

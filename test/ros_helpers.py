@@ -32,7 +32,8 @@ class Proc:
 
     def output(self):
         """Everything the process printed so far."""
-        self.log.flush()
+        if not self.log.closed:
+            self.log.flush()
         with open(self.log_path) as f:
             return f.read()
 

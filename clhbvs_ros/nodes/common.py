@@ -1,0 +1,146 @@
+"""Small helpers shared by the nodes: stamps, parameters, a clean main()."""
+
+import signal
+import sys
+import threading
+
+import rclpy
+import rclpy.signals
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+
+class ConfigError(ValueError):
+    """A parameter or file the node cannot start with (one line, exit code 2)."""
+
+
+def reliable(depth):
+    """Reliable, keep-last QoS of the given depth."""
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST)
+
+
+def stamp_ns(stamp):
+    """builtin_interfaces/Time -> integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def ns_stamp(ns):
+    """Integer nanoseconds -> builtin_interfaces/Time."""
+    ns = int(ns)
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def seconds_stamp(t):
+    """Seconds -> builtin_interfaces/Time."""
+    return ns_stamp(round(t * 1e9))
+
+
+def declare(node, parameters):
+    """Declare ``{name: (default, description)}`` and return ``{name: value}``."""
+    values = {}
+    for name, (default, desc) in parameters.items():
+        node.declare_parameter(name, default, ParameterDescriptor(description=desc))
+        values[name] = node.get_parameter(name).value
+    return values
+
+
+class Throttle:
+    """Log each distinct reason at most once per period (wall seconds)."""
+
+    def __init__(self, logger, period=1.0):
+        import time
+        self._clock = time.monotonic
+        self.logger = logger
+        self.period = period
+        self.last = {}
+        self.counts = {}
+
+    def __call__(self, level, key, text):
+        """Log ``text`` at ``level`` ('warning' or 'error') unless ``key`` was just logged."""
+        self.counts[key] = self.counts.get(key, 0) + 1
+        now = self._clock()
+        if now - self.last.get(key, -1e9) >= self.period:
+            self.last[key] = now
+            n = self.counts[key]
+            text += f" ({n} times so far)" if n > 1 else ""
+            # one call site per severity: rclpy refuses a call site that changes severity
+            if level == "error":
+                self.logger.error(text)
+            elif level == "warning":
+                self.logger.warning(text)
+            else:
+                self.logger.info(text)
+
+
+def print_help(prog, parameters, extra=""):
+    """Print the usage line and the parameter list of a node."""
+    print(f"usage: {prog} [--ros-args --params-file FILE -p name:=value ...]{extra}\n"
+          f"parameters:")
+    for name, (default, desc) in parameters.items():
+        print(f"  {name} (default {default!r}): {desc}")
+
+
+def run(prog, factory, parameters, args=None, run_main=None):
+    """Create the node with ``factory()`` and spin it until SIGINT/SIGTERM; exit 0.
+
+    A ConfigError (or any exception listed by the node as fatal at start) prints one line
+    and exits 2. ``run_main(node)``, if given, runs in the main thread while the executor
+    spins in another one.
+    """
+    argv = sys.argv if args is None else args
+    if "-h" in argv or "--help" in argv:
+        print_help(prog, parameters)
+        sys.exit(0)
+    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    holder = {}
+
+    def _stop(signum, frame):
+        node = holder.get("node")
+        if node is not None:
+            node.stop_requested = True
+        rclpy.try_shutdown()
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    code = 0
+    try:
+        node = factory()
+        node.stop_requested = False
+        holder["node"] = node
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        if run_main is None:
+            _spin(executor)
+        else:
+            t = threading.Thread(target=_spin, args=(executor,), daemon=True)
+            t.start()
+            run_main(node)
+    except ConfigError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node = holder.get("node")
+        if node is not None:
+            on_exit = getattr(node, "on_shutdown", None)
+            if on_exit is not None:
+                on_exit()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    sys.exit(code)
+
+
+def _spin(executor):
+    # spin_once with a timeout, not spin(): Python runs signal handlers only between calls
+    while rclpy.ok(context=executor.context):
+        try:
+            executor.spin_once(timeout_sec=0.1)
+        except (ExternalShutdownException, KeyboardInterrupt):
+            break
+        except Exception as exc:        # a bug in a callback must not kill the node
+            for node in executor.get_nodes():
+                node.get_logger().error(f"callback failed: {type(exc).__name__}: {exc}")
+                break

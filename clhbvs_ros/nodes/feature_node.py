@@ -1,0 +1,124 @@
+"""feature_node: AprilTag corners Q1..Q4 from camera images (geometry_msgs/PolygonStamped).
+
+Subscribes sensor_msgs/Image and sensor_msgs/CameraInfo (paired by identical stamps),
+publishes the 4 corners in pixels, Q1..Q4 in the AprilTag library's order (lb, rb, rt, lt),
+as points (x = u, y = v, z = 0) with the image's header. A frame without a valid tag
+(not found, wrong id, several candidates, partially outside, bad encoding or size, no
+CameraInfo, K all zeros) publishes nothing; a throttled warning names the reason.
+"""
+
+from collections import OrderedDict
+import time
+
+import numpy as np
+from geometry_msgs.msg import Point32, PolygonStamped
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+
+from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run, stamp_ns, Throttle
+from clhbvs_ros.vision.tag_features import (check_intrinsics, FeatureError, image_to_gray,
+                                            TagFeatureExtractor)
+
+PARAMETERS = {
+    "tag_family": ("tag36h11", "AprilTag family"),
+    "tag_id": (0, "id of the tag whose corners are Q1..Q4"),
+    "border_margin_px": (2.0, "reject tags with a corner closer than this to the border [px]"),
+    "max_hamming": (0, "reject detections with more corrected bits (partly hidden tags)"),
+    "undistort": (True, "undistort corners with the CameraInfo's D (into the image of K)"),
+    "info_timeout_s": (0.5, "drop an image whose CameraInfo has not come after this [s]"),
+    "image_topic": ("/camera/color/image_raw", "input images"),
+    "camera_info_topic": ("/camera/color/camera_info", "input camera info"),
+    "features_topic": ("/features/corners", "output corners (PolygonStamped, pixels)"),
+}
+
+
+class FeatureNode(Node):
+    """Thin wrapper of :class:`~clhbvs_ros.vision.tag_features.TagFeatureExtractor`."""
+
+    def __init__(self):
+        super().__init__("feature_node")
+        p = declare(self, PARAMETERS)
+        self.p = p
+        try:
+            self.extractor = TagFeatureExtractor(p["tag_family"], p["tag_id"],
+                                                 p["border_margin_px"], p["max_hamming"])
+        except ValueError:
+            raise ConfigError(f"parameter tag_family = {p['tag_family']!r} is not an AprilTag "
+                              f"family (e.g. tag36h11, tag25h9, tag16h5)") from None
+        if not p["info_timeout_s"] > 0:
+            raise ConfigError(f"parameter info_timeout_s = {p['info_timeout_s']}: must be > 0")
+        self.pub = self.create_publisher(PolygonStamped, p["features_topic"], reliable(10))
+        self.create_subscription(Image, p["image_topic"], self.on_image, reliable(5))
+        self.create_subscription(CameraInfo, p["camera_info_topic"], self.on_info, reliable(20))
+        self.create_timer(0.1, self.drop_stale)
+        self.infos = OrderedDict()       # stamp -> CameraInfo
+        self.pending = OrderedDict()     # stamp -> (Image, wall time of arrival)
+        self.warn = Throttle(self.get_logger())
+        self.processed = 0
+        self.proc_ms = []
+        self.get_logger().info(f"feature_node: {p['tag_family']} id {p['tag_id']} on "
+                               f"{p['image_topic']} -> {p['features_topic']}")
+
+    def on_info(self, msg):
+        """Store CameraInfo by stamp; process the image waiting for it."""
+        key = stamp_ns(msg.header.stamp)
+        self.infos[key] = msg
+        while len(self.infos) > 30:
+            self.infos.popitem(last=False)
+        if key in self.pending:
+            self.process(self.pending.pop(key)[0], msg)
+
+    def on_image(self, msg):
+        """Process the image if its CameraInfo is here, else wait for it."""
+        key = stamp_ns(msg.header.stamp)
+        info = self.infos.get(key)
+        if info is not None:
+            self.process(msg, info)
+            return
+        self.pending[key] = (msg, time.monotonic())
+        while len(self.pending) > 10:
+            self.pending.popitem(last=False)
+
+    def drop_stale(self):
+        """Drop images whose CameraInfo never came (and say so)."""
+        now = time.monotonic()
+        for key in [k for k, (_, t) in self.pending.items()
+                    if now - t > self.p["info_timeout_s"]]:
+            self.pending.pop(key)
+            self.warn("warning", "no_info",
+                      f"frame at t = {key * 1e-9:.3f} s dropped: no CameraInfo with its stamp "
+                      f"within {self.p['info_timeout_s']} s")
+
+    def process(self, img, info):
+        """Detect, publish or warn; never raises."""
+        t0 = time.perf_counter()
+        t = stamp_ns(img.header.stamp) * 1e-9
+        try:
+            K = check_intrinsics(np.array(info.k, dtype=float))
+            gray = image_to_gray(img.encoding, img.height, img.width, img.step, img.data)
+            D = np.array(info.d, dtype=float) if self.p["undistort"] and len(info.d) else None
+            corners = self.extractor.extract(gray, K, D)
+        except FeatureError as exc:
+            self.warn("warning", str(exc).split(" (")[0], f"frame at t = {t:.3f} s: {exc}")
+            return
+        except Exception as exc:            # never die on a frame
+            self.warn("error", type(exc).__name__, f"frame at t = {t:.3f} s: unexpected "
+                      f"{type(exc).__name__}: {exc}")
+            return
+        out = PolygonStamped()
+        out.header = img.header
+        out.polygon.points = [Point32(x=float(u), y=float(v), z=0.0) for u, v in corners]
+        self.pub.publish(out)
+        self.processed += 1
+        self.proc_ms.append((time.perf_counter() - t0) * 1e3)
+        if len(self.proc_ms) > 1000:
+            del self.proc_ms[:500]
+
+
+def main(args=None):
+    """Entry point (``ros2 run clhbvs_ros feature_node``)."""
+    run("feature_node", FeatureNode, PARAMETERS, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,182 @@
+"""homography_node: (R_tilde, t_tilde / d_r, n_r, alpha_i) of every feature message.
+
+Holds the reference pixels p_r of the active reference pose (a file of
+``reference_files``; switched at run time by a std_msgs/String naming a reference on
+``reference_topic``), computes G, H and its decomposition with the core
+(:mod:`clhbvs_ros.core.homography`) and publishes, with the features' stamp:
+
+* ``/homography/transform`` geometry_msgs/TransformStamped: rotation R_tilde = c_R_cr
+  (reference camera frame in the current one) and translation t_tilde / d_r (the scaled
+  translation of eq. 2, *unitless*); frame_id = current camera, child = reference camera;
+* ``/homography/points`` geometry_msgs/PolygonStamped: per point (u, v, alpha_i);
+* ``/homography/normal`` geometry_msgs/Vector3Stamped: n_r in the reference camera frame.
+
+Degenerate geometry, a reprojection error above ``max_reprojection_px`` or an ambiguous
+decomposition: nothing is published for that frame; a throttled warning names the reason.
+"""
+
+import os
+import time
+
+import numpy as np
+from geometry_msgs.msg import Point32, PolygonStamped, TransformStamped, Vector3Stamped
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo
+from std_msgs.msg import String
+
+from clhbvs_ros.core import homography as hg
+from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run, Throttle
+from clhbvs_ros.vision.reference import load_reference, ReferenceError
+
+PARAMETERS = {
+    "reference_files": ([""], "reference pose files (config/reference_pose_<k>.yaml); "
+                        "relative paths are looked up in share/clhbvs_ros/config"),
+    "reference": ("", "name (or file) of the active reference; empty: the first file"),
+    "reference_topic": ("/clhbvs/reference", "std_msgs/String naming the reference to use"),
+    "max_reprojection_px": (2.0, "reject frames whose RMS reprojection error through G "
+                            "exceeds this [px]"),
+    "features_topic": ("/features/corners", "input corners (PolygonStamped, pixels)"),
+    "camera_info_topic": ("/camera/color/camera_info", "input camera info (K)"),
+    "camera_frame": ("camera_color_optical_frame", "frame id of the current camera"),
+    "reference_frame": ("reference_camera_optical_frame", "frame id of the reference camera"),
+}
+
+
+def _resolve(path):
+    if os.path.isabs(path) or os.path.isfile(path):
+        return path
+    from clhbvs_ros.paths import config_path
+    return config_path(path)
+
+
+class HomographyNode(Node):
+    """Thin wrapper of :class:`~clhbvs_ros.core.homography.HomographyTracker`."""
+
+    def __init__(self):
+        super().__init__("homography_node")
+        p = declare(self, PARAMETERS)
+        self.p = p
+        files = [f for f in p["reference_files"] if f]
+        if not files:
+            raise ConfigError("parameter reference_files is empty: give at least one "
+                              "reference pose file")
+        self.references = {}
+        for f in files:
+            try:
+                ref = load_reference(_resolve(f))
+            except ReferenceError as exc:
+                raise ConfigError(f"parameter reference_files: {exc}") from None
+            self.references[ref.name] = ref
+            self.references[f] = ref
+        first = load_reference(_resolve(files[0])).name
+        name = p["reference"] or first
+        if name not in self.references:
+            raise ConfigError(f"parameter reference = {name!r} is none of "
+                              f"{sorted({r.name for r in self.references.values()})}")
+        if not p["max_reprojection_px"] > 0:
+            raise ConfigError(f"parameter max_reprojection_px = {p['max_reprojection_px']}: "
+                              f"must be > 0")
+        self.active = self.references[name]
+        self.pending_switch = None
+        self.K = None
+        self.tracker = None
+        self.warn = Throttle(self.get_logger())
+        self.pub_tf = self.create_publisher(TransformStamped, "/homography/transform",
+                                            reliable(10))
+        self.pub_pts = self.create_publisher(PolygonStamped, "/homography/points", reliable(10))
+        self.pub_n = self.create_publisher(Vector3Stamped, "/homography/normal", reliable(10))
+        self.create_subscription(PolygonStamped, p["features_topic"], self.on_features,
+                                 reliable(10))
+        self.create_subscription(CameraInfo, p["camera_info_topic"], self.on_info, reliable(5))
+        self.create_subscription(String, p["reference_topic"], self.on_reference, reliable(10))
+        self.proc_ms = []
+        self.get_logger().info(f"homography_node: reference {self.active.name!r} "
+                               f"({len(set(map(id, self.references.values())))} loaded)")
+
+    def on_info(self, msg):
+        """Keep K (features are in the ideal image of K)."""
+        K = np.array(msg.k, dtype=float).reshape(3, 3)
+        if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+            self.warn("warning", "bad_K", f"CameraInfo K is invalid: {K.ravel().tolist()}")
+            return
+        if self.K is None or not np.array_equal(K, self.K):
+            self.K = K
+            self.tracker = None
+
+    def on_reference(self, msg):
+        """Switch to another reference on the next frame (logged)."""
+        name = msg.data
+        if name not in self.references:
+            self.warn("error", "unknown_ref", f"{self.p['reference_topic']}: unknown reference "
+                      f"{name!r} (known: {sorted({r.name for r in self.references.values()})})")
+            return
+        self.pending_switch = self.references[name]
+
+    def on_features(self, msg):
+        """Decompose and publish, or warn; never raises."""
+        t0 = time.perf_counter()
+        t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        if self.pending_switch is not None:
+            if self.pending_switch is not self.active:
+                self.get_logger().info(f"reference switched from {self.active.name!r} to "
+                                       f"{self.pending_switch.name!r} at t = {t:.3f} s")
+                self.active = self.pending_switch
+                self.tracker = None
+            self.pending_switch = None
+        if self.K is None:
+            self.warn("warning", "no_K", f"frame at t = {t:.3f} s: no CameraInfo yet")
+            return
+        p = np.array([[pt.x, pt.y] for pt in msg.polygon.points], dtype=float)
+        try:
+            if self.tracker is None:
+                self.tracker = hg.HomographyTracker(self.K, self.active.pixels,
+                                                    n_r=self.active.normal,
+                                                    max_reprojection_px=self.p[
+                                                        "max_reprojection_px"])
+            res = self.tracker.update(p)
+        except hg.HomographyError as exc:
+            self.warn("warning", str(exc)[:40], f"frame at t = {t:.3f} s: {exc}")
+            return
+        except Exception as exc:
+            self.warn("error", type(exc).__name__, f"frame at t = {t:.3f} s: unexpected "
+                      f"{type(exc).__name__}: {exc}")
+            return
+        self.publish(msg.header, p, res)
+        self.proc_ms.append((time.perf_counter() - t0) * 1e3)
+        if len(self.proc_ms) > 1000:
+            del self.proc_ms[:500]
+
+    def publish(self, header, p, res):
+        """Publish transform, points with depth ratios and normal (same stamp)."""
+        import mujoco
+        q = np.zeros(4)
+        mujoco.mju_mat2Quat(q, np.ascontiguousarray(res.R).ravel())
+        tf = TransformStamped()
+        tf.header.stamp = header.stamp
+        tf.header.frame_id = self.p["camera_frame"]
+        tf.child_frame_id = self.p["reference_frame"]
+        tf.transform.translation.x, tf.transform.translation.y, tf.transform.translation.z = \
+            (float(v) for v in res.t_d)
+        r = tf.transform.rotation
+        r.w, r.x, r.y, r.z = (float(v) for v in q)
+        self.pub_tf.publish(tf)
+        pts = PolygonStamped()
+        pts.header.stamp = header.stamp
+        pts.header.frame_id = self.p["camera_frame"]
+        pts.polygon.points = [Point32(x=float(u), y=float(v), z=float(a))
+                              for (u, v), a in zip(p, res.alpha)]
+        self.pub_pts.publish(pts)
+        n = Vector3Stamped()
+        n.header.stamp = header.stamp
+        n.header.frame_id = self.p["reference_frame"]
+        n.vector.x, n.vector.y, n.vector.z = (float(v) for v in res.n_r)
+        self.pub_n.publish(n)
+
+
+def main(args=None):
+    """Entry point (``ros2 run clhbvs_ros homography_node``)."""
+    run("homography_node", HomographyNode, PARAMETERS, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""ROS-free vision helpers: AprilTag corner extraction and reference pose files."""

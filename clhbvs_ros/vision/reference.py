@@ -1,0 +1,102 @@
+"""Reference pose files: the taught image of one reference pose (ROS parameter YAML).
+
+Format (``config/reference_pose_<k>.yaml``)::
+
+    /**:
+      ros__parameters:
+        reference:
+          name: pose1
+          pixels: [u1, v1, u2, v2, u3, v3, u4, v4]   # Q1..Q4 [px]
+          normal: [nx, ny, nz]     # unit plane normal in the reference camera frame
+          joint_positions: [q1, ..., q7]             # robot at teaching time [rad]
+          frames: 30               # images averaged
+          stamp: 12.345            # time of the last image [s]
+
+The normal disambiguates the homography decomposition (two physical solutions); the teach
+tool gets it from the tag's known side length (IPPE pose of the averaged corners).
+"""
+
+import cv2
+import numpy as np
+import yaml
+
+
+class ReferenceError(ValueError):
+    """An unreadable or invalid reference pose file (the message names the field)."""
+
+
+class ReferencePose:
+    """One taught reference: pixels (N, 2), normal (3,), joint positions, name."""
+
+    def __init__(self, name, pixels, normal=None, joint_positions=None, frames=0, stamp=0.0,
+                 path=None):
+        self.name = str(name)
+        self.pixels = np.asarray(pixels, dtype=float).reshape(-1, 2)
+        self.normal = None if normal is None else np.asarray(normal, dtype=float)
+        self.joint_positions = None if joint_positions is None else \
+            np.asarray(joint_positions, dtype=float)
+        self.frames = int(frames)
+        self.stamp = float(stamp)
+        self.path = path
+
+    def to_yaml(self):
+        """Return the file's text."""
+        ref = {"name": self.name, "pixels": [float(v) for v in self.pixels.ravel()],
+               "frames": self.frames, "stamp": self.stamp}
+        if self.normal is not None:
+            ref["normal"] = [float(v) for v in self.normal]
+        if self.joint_positions is not None:
+            ref["joint_positions"] = [float(v) for v in self.joint_positions]
+        return yaml.safe_dump({"/**": {"ros__parameters": {"reference": ref}}},
+                              sort_keys=False, default_flow_style=None)
+
+
+def load_reference(path):
+    """Read a reference pose file; raise ReferenceError naming the problem."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = yaml.safe_load(f)
+    except OSError as exc:
+        raise ReferenceError(f"cannot read reference file {path!r}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise ReferenceError(f"reference file {path!r} is not valid YAML: "
+                             f"{str(exc).splitlines()[0]}") from None
+    try:
+        ref = next(iter(data.values()))["ros__parameters"]["reference"]
+    except (AttributeError, KeyError, TypeError, StopIteration):
+        raise ReferenceError(f"{path}: missing '/**: ros__parameters: reference'") from None
+    px = ref.get("pixels")
+    try:
+        pixels = np.asarray(px, dtype=float)
+    except (TypeError, ValueError):
+        raise ReferenceError(f"{path}: field 'reference.pixels' must be numbers, got {px!r}") \
+            from None
+    if pixels.ndim != 1 or pixels.size < 8 or pixels.size % 2 or not np.all(np.isfinite(pixels)):
+        raise ReferenceError(f"{path}: field 'reference.pixels' must be >= 4 (u, v) pairs, "
+                             f"got {px!r}")
+    normal = ref.get("normal")
+    if normal is not None:
+        n = np.asarray(normal, dtype=float)
+        if n.shape != (3,) or not np.all(np.isfinite(n)) or abs(np.linalg.norm(n) - 1) > 1e-3:
+            raise ReferenceError(f"{path}: field 'reference.normal' must be a unit 3-vector, "
+                                 f"got {normal!r}")
+    return ReferencePose(ref.get("name", path), pixels, normal, ref.get("joint_positions"),
+                         ref.get("frames", 0), ref.get("stamp", 0.0), path)
+
+
+def tag_normal(pixels, K, side_m):
+    """Unit normal of the tag plane in the camera frame, pointing away from the camera.
+
+    IPPE pose (cv2.SOLVEPNP_IPPE_SQUARE) of the 4 corners Q1..Q4 of a square of side
+    ``side_m`` in the detector's order (lb, rb, rt, lt).
+    """
+    h = side_m / 2.0
+    obj = np.array([[-h, -h, 0.0], [h, -h, 0.0], [h, h, 0.0], [-h, h, 0.0]])
+    ok, rvec, _ = cv2.solvePnP(obj, np.asarray(pixels, float).reshape(4, 1, 2), K, None,
+                               flags=cv2.SOLVEPNP_IPPE_SQUARE)
+    if not ok:
+        raise ReferenceError("cannot estimate the tag pose from the reference pixels")
+    R, _ = cv2.Rodrigues(rvec)
+    n = R[:, 2]
+    x = np.linalg.solve(K, np.array([pixels[0][0], pixels[0][1], 1.0]))
+    return n if n @ x > 0 else -n

@@ -1,0 +1,107 @@
+"""AprilTag corners as the features Q1..Q4 of CL-HBVS (ROS-free).
+
+Order: Q1..Q4 are the tag's corners in the AprilTag library's order (lb, rb, rt, lt: left
+bottom, right bottom, right top, left top of the tag's own upright pattern). Coordinates are
+pixels with the OpenCV convention (the centre of the top-left pixel is (0, 0)): the library
+reports pixel centres at +0.5, which is subtracted here.
+"""
+
+import cv2
+import numpy as np
+
+_ENCODINGS = {"mono8": 1, "rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4}
+
+
+class FeatureError(ValueError):
+    """No valid features in this frame; the message says why."""
+
+
+def image_to_gray(encoding, height, width, step, data):
+    """Return the (height, width) uint8 gray image of a sensor_msgs/Image's fields.
+
+    Raises FeatureError for an unsupported encoding, a zero size or a data length that
+    does not match ``step * height``.
+    """
+    if encoding not in _ENCODINGS:
+        raise FeatureError(f"image encoding {encoding!r} is not supported "
+                           f"(use one of {', '.join(_ENCODINGS)})")
+    ch = _ENCODINGS[encoding]
+    if height <= 0 or width <= 0:
+        raise FeatureError(f"image has zero size ({width}x{height})")
+    if step < width * ch or len(data) != step * height:
+        raise FeatureError(f"image data has {len(data)} bytes, expected step {step} x height "
+                           f"{height} with step >= {width * ch}")
+    buf = np.frombuffer(data, dtype=np.uint8).reshape(height, step)[:, :width * ch]
+    if ch == 1:
+        return np.ascontiguousarray(buf)
+    img = buf.reshape(height, width, ch)
+    code = {("rgb8", 3): cv2.COLOR_RGB2GRAY, ("bgr8", 3): cv2.COLOR_BGR2GRAY,
+            ("rgba8", 4): cv2.COLOR_RGBA2GRAY, ("bgra8", 4): cv2.COLOR_BGRA2GRAY}[(encoding, ch)]
+    return cv2.cvtColor(img, code)
+
+
+def check_intrinsics(K):
+    """Return K as a (3, 3) array or raise FeatureError when it is unusable."""
+    K = np.asarray(K, dtype=float).reshape(3, 3)
+    if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] == 0:
+        raise FeatureError(f"camera intrinsics K are invalid: {K.ravel().tolist()}")
+    return K
+
+
+class TagFeatureExtractor:
+    """Detect one AprilTag and return its four corners Q1..Q4 [px].
+
+    Parameters
+    ----------
+    family : AprilTag family (``tag36h11``).
+    tag_id : id of the tag to use.
+    border_margin_px : reject a tag whose corner lies closer than this to the image border
+        (partially outside the image).
+    max_hamming : reject detections with more corrected bits than this. A tag cut by the
+        image border can still decode with a corrected bit, with its corners pulled inside
+        the image by pixels (measured: 15 px); 0 rejects those.
+
+    """
+
+    def __init__(self, family="tag36h11", tag_id=0, border_margin_px=2.0, max_hamming=0):
+        import apriltag
+        try:
+            self.detector = apriltag.apriltag(family)
+        except Exception as exc:
+            raise ValueError(f"unknown AprilTag family {family!r}: {exc}") from None
+        self.family = family
+        self.tag_id = int(tag_id)
+        self.border_margin_px = float(border_margin_px)
+        self.max_hamming = int(max_hamming)
+
+    def extract(self, gray, K=None, D=None):
+        """Return the (4, 2) corners Q1..Q4 of the tag in ``gray`` [px].
+
+        With K and non-zero distortion D (OpenCV plumb_bob / rational), the corners are
+        undistorted to the ideal pinhole image of K. Raises FeatureError with the reason.
+        """
+        found = self.detector.detect(gray)
+        mine = [d for d in found if int(d["id"]) == self.tag_id]
+        if not found:
+            raise FeatureError(f"no {self.family} tag found")
+        if not mine:
+            ids = sorted(int(d["id"]) for d in found)
+            raise FeatureError(f"tag id {self.tag_id} not found (saw ids {ids})")
+        if len(mine) > 1:
+            raise FeatureError(f"{len(mine)} candidates for tag id {self.tag_id}")
+        if int(mine[0]["hamming"]) > self.max_hamming:
+            raise FeatureError(f"tag {self.tag_id} decoded with {int(mine[0]['hamming'])} "
+                               f"corrected bit(s) (max_hamming {self.max_hamming}): partly "
+                               f"hidden or outside the image")
+        corners = np.asarray(mine[0]["lb-rb-rt-lt"], dtype=float) - 0.5
+        h, w = gray.shape[:2]
+        m = self.border_margin_px
+        if np.any(corners < m) or np.any(corners[:, 0] > w - 1 - m) or \
+                np.any(corners[:, 1] > h - 1 - m):
+            raise FeatureError(f"tag {self.tag_id} is partially outside the image "
+                               f"(corners {np.round(corners, 1).tolist()})")
+        if K is not None and D is not None and np.any(np.asarray(D) != 0.0):
+            K = check_intrinsics(K)
+            und = cv2.undistortPoints(corners.reshape(-1, 1, 2), K, np.asarray(D, float), P=K)
+            corners = und.reshape(-1, 2)
+        return corners

@@ -1,0 +1,12 @@
+# Parameters of homography_node. The reference pose files are taught by showing
+# (scripts/teach_references.sh in simulation; teach_reference on a robot).
+homography_node:
+  ros__parameters:
+    reference_files: [reference_pose_1.yaml, reference_pose_2.yaml, reference_pose_3.yaml]
+    reference: pose1
+    reference_topic: /clhbvs/reference
+    max_reprojection_px: 2.0
+    features_topic: /features/corners
+    camera_info_topic: /camera/color/camera_info
+    camera_frame: camera_color_optical_frame
+    reference_frame: reference_camera_optical_frame
