@@ -85,7 +85,7 @@ def load_reference(path):
 
 
 def tag_normal(pixels, K, side_m):
-    """Unit normal of the tag plane in the camera frame, pointing away from the camera.
+    """Return the tag plane's unit normal in the camera frame, pointing away from it.
 
     IPPE pose (cv2.SOLVEPNP_IPPE_SQUARE) of the 4 corners Q1..Q4 of a square of side
     ``side_m`` in the detector's order (lb, rb, rt, lt).
