@@ -43,6 +43,7 @@ setup(
             "feature_node = clhbvs_ros.nodes.feature_node:main",
             "homography_node = clhbvs_ros.nodes.homography_node:main",
             "teach_reference = clhbvs_ros.nodes.teach_reference:main",
+            "controller_node = clhbvs_ros.nodes.controller_node:main",
         ],
     },
 )

@@ -9,52 +9,17 @@
 * Without a fresh command the arm *holds*: gravity compensation plus joint damping.
 """
 
-from dataclasses import dataclass, field
-
 import mujoco
 import numpy as np
 
-from clhbvs_ros.core.robot_model import CameraMount, DTAU_MAX, TAU_MAX
+from clhbvs_ros.core.limits import TorqueLimiter
+from clhbvs_ros.core.robot_model import CameraMount
 
 from .scene import build_scene, SCENE_GROUP
 
 
 class CommandError(ValueError):
     """A rejected torque command (the message names what is wrong)."""
-
-
-@dataclass
-class ClampCounts:
-    """How many times each joint's command was clamped."""
-
-    torque: np.ndarray = field(default_factory=lambda: np.zeros(7, dtype=np.int64))
-    rate: np.ndarray = field(default_factory=lambda: np.zeros(7, dtype=np.int64))
-
-
-class TorqueLimiter:
-    """Clamp to ``tau_max`` [N m], then limit the change per step to ``dtau_max * dt``."""
-
-    def __init__(self, tau_max=TAU_MAX, dtau_max=DTAU_MAX, dt=0.001):
-        self.tau_max = np.asarray(tau_max, dtype=float)
-        self.step_max = np.asarray(dtau_max, dtype=float) * dt
-        self.counts = ClampCounts()
-        self.last = np.zeros(self.tau_max.size)
-
-    def reset(self, last=None):
-        """Forget the previous command (the rate limit starts from ``last`` or zero)."""
-        self.last = np.zeros(self.tau_max.size) if last is None else np.asarray(last, float)
-
-    def __call__(self, tau):
-        """Return the limited torque; updates the clamp counters."""
-        clamped = np.clip(tau, -self.tau_max, self.tau_max)
-        hit = clamped != tau
-        self.counts.torque += hit
-        lo, hi = self.last - self.step_max, self.last + self.step_max
-        limited = np.clip(clamped, lo, hi)
-        rate_hit = limited != clamped
-        self.counts.rate += rate_hit
-        self.last = limited
-        return limited, bool(hit.any() or rate_hit.any())
 
 
 def validate_command(values, n=7):

@@ -39,7 +39,7 @@ def test_hold_mode_keeps_the_arm_without_commands(paper):
 
 
 def test_torque_and_rate_limits_like_the_robot():
-    from sim_bridge.physics import TorqueLimiter
+    from clhbvs_ros.core.limits import TorqueLimiter
     lim = TorqueLimiter(dt=0.001)
     out, hit = lim(np.array([200.0, 0, 0, 0, 0, 0, -50.0]))
     assert hit and np.allclose(out, [1.0, 0, 0, 0, 0, 0, -1.0])      # 1000 N m/s * 1 ms

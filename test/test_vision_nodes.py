@@ -183,12 +183,15 @@ def test_feature_node_bad_inputs_are_named_and_survived(ros_node, tmp_path, tag_
             (lambda: send(img, info_K=np.zeros((3, 3))), "intrinsics K are invalid"),
             (lambda: send(img, with_info=False), "no CameraInfo with its stamp"),
         ]
-        for action, needle in cases:
+        for i, (action, needle) in enumerate(cases):
             action()
             assert node.wait_for(needle, 5.0), (needle, node.output())
-        assert node.alive() and len(out) == 1                # nothing published for them
+        # each bad frame but the one without CameraInfo gives an explicit empty message
+        assert ros_node.spin(lambda: len(out) == 6, 5.0)
+        assert node.alive() and all(len(m.polygon.points) == 0 for m in out[1:])
         send(img)                                            # and it still works
-        assert ros_node.spin(lambda: len(out) == 2, 5.0)
+        assert ros_node.spin(lambda: len(out) == 7, 5.0)
+        assert len(out[-1].polygon.points) == 4
     finally:
         assert node.stop() == 0
 
@@ -226,6 +229,10 @@ def test_homography_node_degenerate_frames_and_switch(ros_node, tmp_path):
     try:
         out = []
         ros_node.create_subscription(TransformStamped, "/homography/transform", out.append, 10)
+        invalid = []
+        ros_node.create_subscription(PolygonStamped, "/homography/points",
+                                     lambda m: invalid.append(m) if not m.polygon.points
+                                     else None, 10)
         pub = ros_node.create_publisher(PolygonStamped, "/features/corners", 10)
         pub_info = ros_node.create_publisher(CameraInfo, "/camera/color/camera_info", 10)
         pub_ref = ros_node.create_publisher(String, "/clhbvs/reference", 10)
@@ -250,6 +257,7 @@ def test_homography_node_degenerate_frames_and_switch(ros_node, tmp_path):
         assert node.wait_for("collinear", 5.0), node.output()
         send(ref1.pixels[:3])
         assert node.wait_for("do not match", 5.0), node.output()
+        assert ros_node.spin(lambda: len(invalid) == 2, 5.0)     # explicit "invalid" frames
         pub_ref.publish(String(data="pose7"))
         assert node.wait_for("unknown reference 'pose7'", 5.0)
         pub_ref.publish(String(data="pose2"))

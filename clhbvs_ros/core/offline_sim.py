@@ -18,6 +18,7 @@ import numpy as np
 from . import homography
 from .cl_hbvs import CLHBVSController, Gains
 from .geometry import project
+from .limits import TorqueLimiter
 from .robot_model import CameraMount, RobotModel
 
 SAMPLE_TIMES = (24.0, 49.0, 74.0, 99.0)
@@ -58,12 +59,15 @@ class OfflineSimulation:
     pixel_noise : standard deviation of Gaussian pixel noise [px].
     seed : noise seed.
     record_every : record one sample every this many ticks.
-    torque_limits : clamp commands to the Panda's torque limits (off in the paper's sim).
+    torque_limits : clamp commands to the Panda's torque limits and rate-limit them to
+        1000 N m/s, like the robot (off in the paper's sim).
+    vision_delay_s : apply each image's measurement this long after its capture (the
+        latency of a real vision pipeline; 0 in the paper's sim).
 
     """
 
     def __init__(self, scenario, controller="cl", camera_rate_hz=None, pixel_noise=0.0,
-                 seed=0, record_every=10, torque_limits=False):
+                 seed=0, record_every=10, torque_limits=False, vision_delay_s=0.0):
         if controller not in ("cl", "ad"):
             raise ValueError(f"unknown controller {controller!r} (expected 'cl' or 'ad')")
         self.sc = scenario
@@ -79,9 +83,12 @@ class OfflineSimulation:
         self.record_every = int(record_every)
         self.mj_model = mujoco.MjModel.from_xml_path(scenario.model_path)
         self.mj_data = mujoco.MjData(self.mj_model)
-        if not torque_limits:
-            self.mj_model.actuator_ctrllimited[:] = 0
-            self.mj_model.jnt_actfrclimited[:] = 0
+        # limits, when asked for, are the limiter's (clamp + rate, counted), not MuJoCo's
+        self.mj_model.actuator_ctrllimited[:] = 0
+        self.mj_model.jnt_actfrclimited[:] = 0
+        self.limiter = TorqueLimiter(dt=float(self.mj_model.opt.timestep)) \
+            if torque_limits else None
+        self.vision_delay_s = float(vision_delay_s)
         self.dt = float(self.mj_model.opt.timestep)
         self.flange_id = self.mj_model.body(scenario.ee_frame).id
         self.robot = RobotModel(scenario.model_path, scenario.ee_frame)
@@ -151,6 +158,10 @@ class OfflineSimulation:
         ref = None
         held = None
         failures = 0
+        due = []
+        delay_ticks = int(round(self.vision_delay_s / self.dt))
+        if self.limiter is not None:
+            self.limiter.reset()
         wall0 = time.perf_counter()
         next_progress = 0
         for k in range(n_ticks + 1):
@@ -181,11 +192,22 @@ class OfflineSimulation:
                     failures += 1       # keep the last good measurement (zero-order hold)
                 else:
                     p_q = np.array([p_all[fi, 0], p_all[fi, 1], 1.0])
-                    held = (p_q, hres.R, float(hres.alpha[fi]), in_view)
-                    ctl.set_measurement(p_q, hres.R, held[2])
-                    ctl.add_learning_sample(t, p_q, kin, frame_weight)
-            out = ctl.step(t, dq, kin, self.dt)
-            tau = out.tau
+                    due.append((k + delay_ticks, p_q, hres.R, float(hres.alpha[fi]), in_view,
+                                t, kin))
+            while due and due[0][0] <= k:            # measurements reach the controller
+                _, p_q, R_m, a_m, iv, t_img, kin_img = due.pop(0)
+                held = (p_q, R_m, a_m, iv)
+                ctl.set_measurement(p_q, R_m, a_m)
+                ctl.add_learning_sample(t_img, p_q, kin_img, frame_weight)
+            if held is None:                         # no measurement yet: damping only
+                tau = kin.g - self.gains.K_d * dq
+                out = None
+            else:
+                out = ctl.step(t, dq, kin, self.dt)
+                tau = out.tau
+            if self.limiter is not None:
+                tau, _ = self.limiter(tau - kin.g)   # limits apply without gravity (franka)
+                tau = tau + kin.g
             if not math.isfinite(tau @ tau):
                 raise FloatingPointError(f"non-finite torque at t = {t:.3f} s: {tau}")
             taus[k] = tau
@@ -194,9 +216,11 @@ class OfflineSimulation:
                 t_rec[i] = t
                 R_e[i], t_e[i] = kin.b_R_e, kin.b_t_e
                 S["q"][i], S["tau"][i], S["x_hat"][i] = q, tau, ctl.x_hat
-                dqs[i], e_v[i], e_w[i] = dq, out.e_v, out.e_omega
+                if out is not None:
+                    dqs[i], e_v[i], e_w[i] = dq, out.e_v, out.e_omega
                 S["u_r"][i], S["v_r"][i] = ref.p_r[fi]
-                S["alpha"][i], S["in_view"][i] = held[2], held[3]
+                if held is not None:
+                    S["alpha"][i], S["in_view"][i] = held[2], held[3]
                 S["z_r"][i] = ref.z_r
                 S["lambda_min"][i] = ctl.memory.lambda_min
                 S["segment"][i] = seg
@@ -215,6 +239,10 @@ class OfflineSimulation:
         result = RunResult(self.name, self.gains.kappa, t_rec, S)
         result.metrics = self.metrics(t_rec, S, max_tau, max_rate, wall, n_ticks * self.dt)
         result.metrics["homography_failures"] = failures
+        result.metrics["vision_delay_s"] = self.vision_delay_s
+        if self.limiter is not None:
+            result.metrics["torque_clamps"] = self.limiter.counts.torque.tolist()
+            result.metrics["rate_clamps"] = self.limiter.counts.rate.tolist()
         return result
 
     def _derive(self, S, R_e, t_e, dq, e_v, e_w):

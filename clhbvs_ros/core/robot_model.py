@@ -11,9 +11,7 @@ import os
 import numpy as np
 import pinocchio as pin
 
-#: Joint torque limits of the Panda/FR3 [N m] and torque-rate limit [N m / s].
-TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
-DTAU_MAX = np.full(7, 1000.0)
+from .limits import DTAU_MAX, TAU_MAX  # noqa: F401  (re-exported)
 
 
 def default_model_path():

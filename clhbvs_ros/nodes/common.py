@@ -38,11 +38,15 @@ def seconds_stamp(t):
     return ns_stamp(round(t * 1e9))
 
 
-def declare(node, parameters):
-    """Declare ``{name: (default, description)}`` and return ``{name: value}``."""
+def declare(node, parameters, read_only=()):
+    """Declare ``{name: (default, description)}`` and return ``{name: value}``.
+
+    Names in ``read_only`` can be set at start (parameter file, -p) but not changed later.
+    """
     values = {}
     for name, (default, desc) in parameters.items():
-        node.declare_parameter(name, default, ParameterDescriptor(description=desc))
+        node.declare_parameter(name, default, ParameterDescriptor(
+            description=desc, read_only=name in read_only))
         values[name] = node.get_parameter(name).value
     return values
 

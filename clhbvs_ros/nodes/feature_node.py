@@ -3,8 +3,10 @@
 Subscribes sensor_msgs/Image and sensor_msgs/CameraInfo (paired by identical stamps),
 publishes the 4 corners in pixels, Q1..Q4 in the AprilTag library's order (lb, rb, rt, lt),
 as points (x = u, y = v, z = 0) with the image's header. A frame without a valid tag
-(not found, wrong id, several candidates, partially outside, bad encoding or size, no
-CameraInfo, K all zeros) publishes nothing; a throttled warning names the reason.
+(not found, wrong id, several candidates, partially outside, bad encoding or size, K all
+zeros) publishes an explicit "invalid" message: the image's header and *no* points, so that
+consumers know at once that this frame gives no measurement; a throttled warning names
+the reason. An image whose CameraInfo never comes is dropped (warning, no message).
 """
 
 from collections import OrderedDict
@@ -100,15 +102,17 @@ class FeatureNode(Node):
             corners = self.extractor.extract(gray, K, D)
         except FeatureError as exc:
             self.warn("warning", str(exc).split(" (")[0], f"frame at t = {t:.3f} s: {exc}")
-            return
+            corners = ()
         except Exception as exc:            # never die on a frame
             self.warn("error", type(exc).__name__, f"frame at t = {t:.3f} s: unexpected "
                       f"{type(exc).__name__}: {exc}")
-            return
-        out = PolygonStamped()
+            corners = ()
+        out = PolygonStamped()              # no points: explicit "no valid tag"
         out.header = img.header
         out.polygon.points = [Point32(x=float(u), y=float(v), z=0.0) for u, v in corners]
         self.pub.publish(out)
+        if not out.polygon.points:
+            return
         self.processed += 1
         self.proc_ms.append((time.perf_counter() - t0) * 1e3)
         if len(self.proc_ms) > 1000:

@@ -7,12 +7,16 @@ Holds the reference pixels p_r of the active reference pose (a file of
 
 * ``/homography/transform`` geometry_msgs/TransformStamped: rotation R_tilde = c_R_cr
   (reference camera frame in the current one) and translation t_tilde / d_r (the scaled
-  translation of eq. 2, *unitless*); frame_id = current camera, child = reference camera;
+  translation of eq. 2, *unitless*); frame_id = current camera, child_frame_id = the name
+  of the active reference pose (so that a consumer can tell which reference it is against);
 * ``/homography/points`` geometry_msgs/PolygonStamped: per point (u, v, alpha_i);
 * ``/homography/normal`` geometry_msgs/Vector3Stamped: n_r in the reference camera frame.
 
-Degenerate geometry, a reprojection error above ``max_reprojection_px`` or an ambiguous
-decomposition: nothing is published for that frame; a throttled warning names the reason.
+Degenerate geometry, a reprojection error above ``max_reprojection_px``, an ambiguous
+decomposition, or an "invalid" (empty) feature message: only an explicit "invalid" message
+is published for that frame - ``/homography/points`` with the stamp and no points (no
+transform, no normal); a throttled warning names the reason (not for empty input, which
+feature_node already explained).
 """
 
 import os
@@ -38,7 +42,7 @@ PARAMETERS = {
     "features_topic": ("/features/corners", "input corners (PolygonStamped, pixels)"),
     "camera_info_topic": ("/camera/color/camera_info", "input camera info (K)"),
     "camera_frame": ("camera_color_optical_frame", "frame id of the current camera"),
-    "reference_frame": ("reference_camera_optical_frame", "frame id of the reference camera"),
+    "reference_frame": ("reference_camera_optical_frame", "frame id of n_r's message"),
 }
 
 
@@ -123,8 +127,12 @@ class HomographyNode(Node):
                 self.active = self.pending_switch
                 self.tracker = None
             self.pending_switch = None
+        if not msg.polygon.points:
+            self.publish_invalid(msg.header)
+            return
         if self.K is None:
             self.warn("warning", "no_K", f"frame at t = {t:.3f} s: no CameraInfo yet")
+            self.publish_invalid(msg.header)
             return
         p = np.array([[pt.x, pt.y] for pt in msg.polygon.points], dtype=float)
         try:
@@ -136,15 +144,24 @@ class HomographyNode(Node):
             res = self.tracker.update(p)
         except hg.HomographyError as exc:
             self.warn("warning", str(exc)[:40], f"frame at t = {t:.3f} s: {exc}")
+            self.publish_invalid(msg.header)
             return
         except Exception as exc:
             self.warn("error", type(exc).__name__, f"frame at t = {t:.3f} s: unexpected "
                       f"{type(exc).__name__}: {exc}")
+            self.publish_invalid(msg.header)
             return
         self.publish(msg.header, p, res)
         self.proc_ms.append((time.perf_counter() - t0) * 1e3)
         if len(self.proc_ms) > 1000:
             del self.proc_ms[:500]
+
+    def publish_invalid(self, header):
+        """Say that this frame gives no measurement: points with the stamp, none inside."""
+        pts = PolygonStamped()
+        pts.header.stamp = header.stamp
+        pts.header.frame_id = self.p["camera_frame"]
+        self.pub_pts.publish(pts)
 
     def publish(self, header, p, res):
         """Publish transform, points with depth ratios and normal (same stamp)."""
@@ -154,7 +171,7 @@ class HomographyNode(Node):
         tf = TransformStamped()
         tf.header.stamp = header.stamp
         tf.header.frame_id = self.p["camera_frame"]
-        tf.child_frame_id = self.p["reference_frame"]
+        tf.child_frame_id = self.active.name      # the reference camera, named by its pose
         tf.transform.translation.x, tf.transform.translation.y, tf.transform.translation.z = \
             (float(v) for v in res.t_d)
         r = tf.transform.rotation

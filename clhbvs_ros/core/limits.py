@@ -1,0 +1,48 @@
+"""Torque limits of the Panda/FR3 and a franka-like command limiter (ROS-free)."""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: Joint torque limits [N m] and torque-rate limit [N m / s] of the Panda and the FR3.
+TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
+DTAU_MAX = np.full(7, 1000.0)
+
+
+@dataclass
+class ClampCounts:
+    """How many times each joint's command was clamped."""
+
+    torque: np.ndarray = field(default_factory=lambda: np.zeros(7, dtype=np.int64))
+    rate: np.ndarray = field(default_factory=lambda: np.zeros(7, dtype=np.int64))
+
+
+class TorqueLimiter:
+    """Clamp to ``tau_max`` [N m], then limit the change per step to ``dtau_max * dt``.
+
+    ``dt`` is the nominal step [s]; :meth:`__call__` may be given the actual step.
+    """
+
+    def __init__(self, tau_max=TAU_MAX, dtau_max=DTAU_MAX, dt=0.001):
+        self.tau_max = np.asarray(tau_max, dtype=float)
+        self.dtau_max = np.asarray(dtau_max, dtype=float)
+        self.step_max = self.dtau_max * dt
+        self.counts = ClampCounts(np.zeros(self.tau_max.size, dtype=np.int64),
+                                  np.zeros(self.tau_max.size, dtype=np.int64))
+        self.last = np.zeros(self.tau_max.size)
+
+    def reset(self, last=None):
+        """Forget the previous command (the rate limit starts from ``last`` or zero)."""
+        self.last = np.zeros(self.tau_max.size) if last is None else np.asarray(last, float)
+
+    def __call__(self, tau, dt=None):
+        """Return (limited torque, whether anything was clamped); counts every clamp."""
+        clamped = np.clip(tau, -self.tau_max, self.tau_max)
+        hit = clamped != tau
+        self.counts.torque += hit
+        step = self.step_max if dt is None else self.dtau_max * dt
+        limited = np.clip(clamped, self.last - step, self.last + step)
+        rate_hit = limited != clamped
+        self.counts.rate += rate_hit
+        self.last = limited
+        return limited, bool(hit.any() or rate_hit.any())
