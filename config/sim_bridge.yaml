@@ -11,6 +11,8 @@ sim_bridge:
     limit_torques: true                 # 87/87/87/87/12/12/12 N m, 1000 N m/s
     command_timeout_s: 0.05             # realtime: hold after 50 ms without a command
     lockstep_timeout_s: 1.0             # lockstep: hold one step after 1 s without a command
+    wait_for_subscribers: 1             # lockstep: joint-state subscribers to wait for
+    wait_for_publishers: [""]           # lockstep: topics whose publishers must be up first
     hold_damping: [10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0]
     occlude_start_s: -1.0               # fault injection (black images); < 0: off
     occlude_duration_s: 0.0

@@ -49,6 +49,11 @@ PARAMETERS = {
                           "without a command [s, wall]"),
     "lockstep_timeout_s": (1.0, "lockstep: wait this long for the command of a joint "
                            "state before holding for one step [s, wall]"),
+    "wait_for_subscribers": (1, "lockstep: start once this many subscribers of /joint_states "
+                             "(controller, recorder, ...) are matched"),
+    "wait_for_publishers": ([""], "lockstep: also wait for a publisher on each of these topics "
+                            "(e.g. /homography/points: the vision pipeline is up) and, then, "
+                            "for a subscriber of the images"),
     "hold_damping": ([10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0], "hold damping [N m s/rad]"),
     "occlude_start_s": (-1.0, "fault injection: black images from this sim time [s] (<0: off)"),
     "occlude_duration_s": (0.0, "fault injection: duration of the occlusion [s]"),
@@ -380,12 +385,17 @@ class SimBridge(Node):
         """Lockstep: start once a controller listens to joint states and commands."""
         said = False
         while rclpy.ok() and not self.stop:
-            if self.pub_js.get_subscription_count() > 0 and \
-                    self.count_publishers(COMMAND_TOPIC) > 0:
+            topics = [t for t in self.p["wait_for_publishers"] if t]
+            if self.pub_js.get_subscription_count() >= self.p["wait_for_subscribers"] and \
+                    self.count_publishers(COMMAND_TOPIC) > 0 and \
+                    all(self.count_publishers(t) > 0 for t in topics) and \
+                    (not topics or self.pub_img.get_subscription_count() > 0):
+                time.sleep(0.2 if topics else 0.0)   # let the pipeline's own links match
                 return
             if not said:
-                self.get_logger().info("lockstep: waiting for a subscriber of /joint_states "
-                                       f"and a publisher on {COMMAND_TOPIC}")
+                self.get_logger().info(f"lockstep: waiting for {self.p['wait_for_subscribers']} "
+                                       f"subscriber(s) of /joint_states and publishers on "
+                                       f"{', '.join([COMMAND_TOPIC] + topics)}")
                 said = True
             time.sleep(0.01)
 
@@ -449,6 +459,10 @@ def main(args=None):
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # stopped (SIGINT/SIGTERM) in the middle of a publish: a clean exit
     finally:
         if node is not None:
             node.stop = True

@@ -101,16 +101,26 @@ class BridgePhysics:
         self.model.body_gravcomp[self._robot_bodies] = 1.0 if on else 0.0
 
     def step(self):
-        """Apply the command (or the hold torque) for one tick and integrate."""
+        """Apply the command (or the hold torque) for one tick and integrate.
+
+        The limits act on what the robot is commanded: torques without gravity when it
+        compensates gravity itself, total torques otherwise (then the hold's gravity
+        compensation counts as commanded, so that a first total command does not sag).
+        """
         d = self.data
-        if self.holding or self.command is None:
+        holding = self.holding or self.command is None
+        if holding:
             tau = -self.hold_damping * d.qvel
             gravcomp = True
         else:
             tau = self.command
             gravcomp = self.robot_comp
         if self.limit_torques:
-            tau, _ = self.limiter(tau)
+            if holding and not self.robot_comp:
+                tau, _ = self.limiter(tau + d.qfrc_gravcomp)
+                tau = tau - d.qfrc_gravcomp
+            else:
+                tau, _ = self.limiter(tau)
         self._set_gravcomp(gravcomp)
         d.ctrl[:] = tau
         self.applied = tau

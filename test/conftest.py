@@ -17,3 +17,29 @@ def paper():
     """The validated paper scenario."""
     from clhbvs_ros.core.scenario import load_scenario
     return load_scenario(PAPER_SCENARIO)
+
+
+@pytest.fixture
+def ros_node():
+    """An rclpy node in a private context on the session's ROS domain, with spin(pred, s)."""
+    import time
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from ros_helpers import domain_id
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain_id())
+    node = Node("test_client", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+
+    def spin(pred, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not pred():
+            ex.spin_once(timeout_sec=0.005)
+        return pred()
+    node.spin = spin
+    yield node
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)

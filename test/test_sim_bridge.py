@@ -3,7 +3,6 @@
 import os
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -110,29 +109,6 @@ def test_camera_intrinsics_are_exact(paper):
 
 
 # -- the node over ROS -------------------------------------------------------------------
-@pytest.fixture
-def ros_node():
-    import rclpy
-    from rclpy.node import Node
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain_id())
-    node = Node("test_client", context=ctx)
-    from rclpy.executors import SingleThreadedExecutor
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    node.spin = lambda pred, timeout: _spin(ex, pred, timeout)
-    yield node
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
-
-
-def _spin(ex, pred, timeout):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and not pred():
-        ex.spin_once(timeout_sec=0.01)
-    return pred()
-
-
 class Client:
     """Answers every joint state with a command from ``policy(k)`` (lockstep partner)."""
 

@@ -7,32 +7,9 @@ import numpy as np
 import pytest
 
 from conftest import PAPER_SCENARIO, ROOT
-from ros_helpers import domain_id, Proc
+from ros_helpers import Proc
 
 CONFIG = os.path.join(ROOT, "config")
-
-
-@pytest.fixture
-def ros_node():
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain_id())
-    node = Node("vision_test", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-
-    def spin(pred, timeout):
-        import time
-        end = time.monotonic() + timeout
-        while time.monotonic() < end and not pred():
-            ex.spin_once(timeout_sec=0.005)
-        return pred()
-    node.spin = spin
-    yield node
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
 
 
 def _quat_to_R(q):

@@ -126,6 +126,10 @@ def run(prog, factory, parameters, args=None, run_main=None):
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # stopped (SIGINT/SIGTERM) while starting: nothing to report
     finally:
         node = holder.get("node")
         if node is not None:

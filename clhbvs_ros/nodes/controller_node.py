@@ -344,7 +344,7 @@ class ControllerNode(Node):
             t, q, dq = self._parse(msg)
         except ValueError as exc:
             self.counts["bad_js"] += 1
-            self.warn("warning", "bad_js", f"{exc}: holding")
+            self.warn("warning", str(exc)[:24], f"{exc}: holding")
             self._publish_hold(None, None)
             return
         if self.last_t is not None and t <= self.last_t:
@@ -423,9 +423,10 @@ class ControllerNode(Node):
         if k != self.seq_index:
             old = self.seq_index
             self.seq_index = k
-            self.queue.clear()
-            self._expected.clear()
-            self.measurement_t = None                 # wait for the new reference's images
+            if old >= 0:                              # wait for the new reference's images
+                self.queue.clear()
+                self._expected.clear()
+                self.measurement_t = None
             self.ctl.set_reference(self.refs[seq[k]].pixels[self.fi])
             self.pub_ref.publish(String(data=seq[k]))
             self.log.info(f"reference {'set to' if old < 0 else 'switched to'} {seq[k]!r} "
