@@ -44,6 +44,7 @@ setup(
             "homography_node = clhbvs_ros.nodes.homography_node:main",
             "teach_reference = clhbvs_ros.nodes.teach_reference:main",
             "controller_node = clhbvs_ros.nodes.controller_node:main",
+            "recorder = clhbvs_ros.nodes.recorder:main",
         ],
     },
 )

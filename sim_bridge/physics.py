@@ -80,7 +80,9 @@ class BridgePhysics:
         self.command = None
         self.holding = True
         self.applied = np.zeros(7)
-        self.limiter.reset()
+        # the rate limit starts from what is commanded at rest: 0, or g(q0) when commands
+        # are total torques (the robot does not compensate gravity)
+        self.limiter.reset(None if self.robot_comp else self.data.qfrc_gravcomp.copy())
         self.steps = 0
 
     @property

@@ -105,7 +105,11 @@ def run(prog, factory, parameters, args=None, run_main=None):
         node = holder.get("node")
         if node is not None:
             node.stop_requested = True
-        rclpy.try_shutdown()
+        drain = getattr(node, "drain_s", 0.0) if node is not None else 0.0
+        if drain > 0:           # keep taking messages that are on their way, then stop
+            threading.Timer(drain, rclpy.try_shutdown).start()
+        else:
+            rclpy.try_shutdown()
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
     code = 0

@@ -1,0 +1,173 @@
+r"""Fig. 5 PNG, CSV and a Table II-style summary from recorded bags (sim or real robot).
+
+Usage::
+
+    python -m clhbvs_ros.bag_plot BAG [BAG2] --png fig5.png --csv run.csv \\
+        [--labels CL-HBVS Ad-HBVS] [--x-true X Y Z] [--table table.md]
+
+Reads the controller's diagnostics (/clhbvs/e_v, /clhbvs/e_omega, /clhbvs/x_hat,
+/clhbvs/scalars), /homography/points (pixels and alpha of Q), /joint_states,
+/effort_controller/commands and, when present, /ground_truth/tag_corners (true depth z).
+Without ground truth (a real robot) the x~ and z panels use ``--x-true`` when given
+(the paper's experiment measured b_x with a pose estimate) and are left empty otherwise.
+"""
+
+import argparse
+import csv
+import os
+import sys
+
+import numpy as np
+
+TABLE_TIMES = (24.0, 49.0, 74.0, 99.0)
+
+
+def read_bag(path):
+    """Return {topic: list of (t [s], message)} of the topics used here."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import get_typestore, Stores
+    wanted = {"/clhbvs/e_v", "/clhbvs/e_omega", "/clhbvs/x_hat", "/clhbvs/scalars",
+              "/homography/points", "/joint_states", "/effort_controller/commands",
+              "/ground_truth/tag_corners"}
+    out = {t: [] for t in wanted}
+    with AnyReader([os.path.abspath(path)],
+                   default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic in wanted]
+        for conn, t_ns, raw in reader.messages(connections=conns):
+            out[conn.topic].append((t_ns * 1e-9, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+def _stamp(msg):
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def _interp(t, ts, vs):
+    ts = np.asarray(ts, dtype=float)
+    vs = np.asarray(vs, dtype=float)
+    if ts.size == 0:
+        return np.full((len(t),) + vs.shape[1:], np.nan)
+    if vs.ndim == 1:
+        return np.interp(t, ts, vs, left=np.nan, right=np.nan)
+    return np.column_stack([np.interp(t, ts, vs[:, j], left=np.nan, right=np.nan)
+                            for j in range(vs.shape[1])])
+
+
+def series(bag, label, x_true=None, dt=0.01):
+    """Resample a bag's topics on a common time grid (step dt) for :func:`plot_fig5`."""
+    ev = bag["/clhbvs/e_v"]
+    if not ev:
+        raise ValueError("the bag has no /clhbvs/e_v (controller diagnostics)")
+    t_ev = [_stamp(m) for _, m in ev]
+    t = np.arange(t_ev[0], t_ev[-1] + 1e-9, dt)
+    S = {"t": t, "label": label}
+    S["u_err"] = _interp(t, t_ev, [m.vector.x for _, m in ev])
+    S["v_err"] = _interp(t, t_ev, [m.vector.y for _, m in ev])
+    ew = bag["/clhbvs/e_omega"]
+    S["rot_err"] = _interp(t, [_stamp(m) for _, m in ew],
+                           [np.linalg.norm([m.vector.x, m.vector.y, m.vector.z]) for _, m in ew])
+    sc = bag["/clhbvs/scalars"]
+    t_sc = [_stamp(m) for _, m in sc]
+
+    def scalar(name):
+        return _interp(t, t_sc, [dict(zip(m.name, m.position)).get(name, np.nan)
+                                 for _, m in sc])
+    S["alpha"] = scalar("alpha")
+    S["z_hat"] = scalar("z_hat")
+    pts = [(_stamp(m), m.polygon.points[0]) for _, m in bag["/homography/points"]
+           if m.polygon.points]
+    S["u"] = _interp(t, [p[0] for p in pts], [p[1].x for p in pts])
+    S["v"] = _interp(t, [p[0] for p in pts], [p[1].y for p in pts])
+    S["u_r"] = S["u"] - S["u_err"]
+    S["v_r"] = S["v"] - S["v_err"]
+    gt = bag["/ground_truth/tag_corners"]
+    S["z"] = _interp(t, [_stamp(m) for _, m in gt], [m.polygon.points[0].z for _, m in gt])
+    S["z_r"] = S["alpha"] * S["z"]                   # alpha = z_r / z
+    xs = bag["/clhbvs/x_hat"]
+    points = [[m.point.x, m.point.y, m.point.z] for _, m in xs]
+    x_hat = _interp(t, [_stamp(m) for _, m in xs], points)
+    S["x_err"] = np.linalg.norm(x_hat - np.asarray(x_true), axis=1) if x_true is not None \
+        else np.full(t.size, np.nan)
+    js = bag["/joint_states"]
+    S["q"] = _interp(t, [_stamp(m) for _, m in js], [list(m.position)[:7] for _, m in js])
+    cmd = bag["/effort_controller/commands"]
+    S["tau"] = _interp(t, [tt for tt, _ in cmd], [list(m.data)[:7] for _, m in cmd])
+    return S
+
+
+def table(S):
+    """Rows (t, z, z_hat, |z - z_hat|, u~, v~, ||e_omega||) at the paper's instants."""
+    rows = []
+    for ts in TABLE_TIMES:
+        if ts > S["t"][-1] + 1e-9:
+            continue
+        i = int(np.argmin(np.abs(S["t"] - ts)))
+        rows.append((ts, S["z"][i], S["z_hat"][i], abs(S["z"][i] - S["z_hat"][i]),
+                     S["u_err"][i], S["v_err"][i], S["rot_err"][i]))
+    return rows
+
+
+PAPER_TABLE_II = {24.0: (0.4650, 0.4678), 49.0: (0.4128, 0.4166), 74.0: (0.3669, 0.3689),
+                  99.0: (0.4131, 0.4170)}
+
+
+def table_markdown(S):
+    """Table II analog (with the paper's experimental values beside it)."""
+    lines = [f"{S['label']}:", "",
+             "| t [s] | z [m] | z_hat [m] | abs(z - z_hat) [mm] | u~ [px] | v~ [px] | "
+             "norm(e_omega) [rad] | paper: z / z_hat [m] |",
+             "|---|---|---|---|---|---|---|---|"]
+    for ts, z, zh, dz, u, v, w in table(S):
+        pz, pzh = PAPER_TABLE_II[ts]
+        lines.append(f"| {ts:.0f} | {z:.4f} | {zh:.4f} | {1e3 * dz:.3f} | {u:+.3f} | "
+                     f"{v:+.3f} | {w:.2e} | {pz:.4f} / {pzh:.4f} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(S, path):
+    """One row per time step: t, errors, alpha, depths, x~, q1..q7, tau1..tau7."""
+    keys = ["t", "u_err", "v_err", "u", "v", "u_r", "v_r", "alpha", "rot_err", "x_err", "z",
+            "z_hat", "z_r"]
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(keys + [f"q{j}" for j in range(1, 8)] + [f"tau{j}" for j in range(1, 8)])
+        for i in range(S["t"].size):
+            w.writerow([f"{S[k][i]:.6g}" for k in keys]
+                       + [f"{v:.6g}" for v in S["q"][i]] + [f"{v:.6g}" for v in S["tau"][i]])
+
+
+def main(argv=None):
+    """CLI; returns the exit code (2 on bad input)."""
+    ap = argparse.ArgumentParser(prog="python -m clhbvs_ros.bag_plot")
+    ap.add_argument("bags", nargs="+", help="one bag, or two (e.g. CL and Ad)")
+    ap.add_argument("--labels", nargs="*", default=None)
+    ap.add_argument("--png", default=None)
+    ap.add_argument("--csv", default=None, help="CSV of the first bag")
+    ap.add_argument("--table", default=None, help="Markdown Table II analog")
+    ap.add_argument("--x-true", nargs=3, type=float, default=None,
+                    help="true b_x of Q [m] (default: the paper scenario's Q1)")
+    args = ap.parse_args(argv)
+    labels = args.labels or [os.path.basename(os.path.normpath(b)) for b in args.bags]
+    x_true = args.x_true or [0.5328, -0.1074, 0.0433]
+    runs = []
+    for bag, label in zip(args.bags, labels):
+        try:
+            runs.append(series(read_bag(bag), label, x_true))
+        except Exception as exc:
+            print(f"bag_plot: error: {bag}: {exc}", file=sys.stderr)
+            return 2
+    if args.png:
+        from .plotting import plot_fig5
+        plot_fig5(runs, args.png, title=" vs ".join(labels))
+    if args.csv:
+        write_csv(runs[0], args.csv)
+    text = "\n".join(table_markdown(S) for S in runs)
+    print(text)
+    if args.table:
+        with open(args.table, "w", encoding="utf-8") as f:
+            f.write(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,61 @@
+#!/usr/bin/env bash
+# The simulated CL-HBVS demo through ROS 2: sim_bridge (MuJoCo Panda), feature_node,
+# homography_node, controller_node and the recorder, each its own process, on the paper's
+# schedule {0}->{1}->{2}->{3}->{2} (25 s each). Lockstep by default (deterministic, as fast
+# as the machine allows); --realtime paces to the wall clock. Bootstraps a fresh machine.
+#
+# Usage: bash scripts/demo_sim.sh [--controller cl|ad] [--duration S] [--out DIR] [--realtime]
+# Leaves DIR (default results/demo_<controller>) with bag/, fig5.png, run.csv, table.md, logs/.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+CONTROLLER=cl; DURATION=100; OUT=""; MODE=lockstep
+usage() { sed -n '2,9p' "$0" | sed 's/^# \{0,1\}//'; }
+while [[ $# -gt 0 ]]; do
+  case "$1" in
+    --controller) CONTROLLER="${2:-}"; shift 2 ;;
+    --duration) DURATION="${2:-}"; shift 2 ;;
+    --out) OUT="${2:-}"; shift 2 ;;
+    --realtime) MODE=realtime; shift ;;
+    -h|--help) usage; exit 0 ;;
+    *) echo "demo_sim: error: unknown option '$1' (see --help)" >&2; exit 2 ;;
+  esac
+done
+case "$CONTROLLER" in cl) KAPPA=15.0 ;; ad) KAPPA=0.0 ;;
+  *) echo "demo_sim: error: --controller must be cl or ad, got '$CONTROLLER'" >&2; exit 2 ;; esac
+[[ "$DURATION" =~ ^[0-9]+([.][0-9]+)?$ ]] && [[ "$DURATION" != 0 ]] || {
+  echo "demo_sim: error: --duration must be a positive number of seconds, got '$DURATION'" >&2; exit 2; }
+OUT="${OUT:-$ROOT/results/demo_$CONTROLLER}"
+bash "$ROOT/scripts/setup_env.sh"
+# shellcheck disable=SC1091
+source "$ROOT/.venv/env.sh"
+# shellcheck disable=SC1091
+source "$ROOT/scripts/lib.sh"
+trap stop_nodes EXIT
+trap 'echo; echo "demo_sim: interrupted, stopping"; exit 130' INT TERM
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 101 ))}"
+rm -rf "$OUT/bag"; mkdir -p "$OUT/logs"
+CFG="$ROOT/install/clhbvs_ros/share/clhbvs_ros/config"
+DELAY=0.01; [[ $MODE == realtime ]] && DELAY=0.0
+TOPICS="['/joint_states','/effort_controller/commands','/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/scalars','/clhbvs/reference','/ground_truth/camera_pose','/ground_truth/tag_corners','/clock']"
+echo "demo_sim: $CONTROLLER-HBVS, $DURATION s sim, $MODE, ROS_DOMAIN_ID=$ROS_DOMAIN_ID -> $OUT"
+start=$(date +%s.%N)
+start_node "$OUT/logs/feature_node.log" feature_node --ros-args --params-file "$CFG/features.yaml"
+start_node "$OUT/logs/homography_node.log" homography_node --ros-args --params-file "$CFG/homography.yaml"
+start_node "$OUT/logs/controller_node.log" controller_node --ros-args --params-file "$CFG/controller.yaml" \
+  -p "kappa:=$KAPPA" -p "vision_delay_s:=$DELAY"
+start_node "$OUT/logs/sim_bridge.log" sim_bridge --ros-args --params-file "$CFG/sim_bridge.yaml" \
+  -p "mode:=$MODE" -p wait_for_subscribers:=2 \
+  -p "wait_for_publishers:=['/homography/points','/features/corners','/clhbvs/scalars']"
+"$CLHBVS_LIB/recorder" --ros-args -p "output:=$OUT/bag" -p "topics:=$TOPICS" \
+  -p "stop_at_sim_time_s:=$DURATION" 2>"$OUT/logs/recorder.log" | tee "$OUT/logs/recorder_progress.log" \
+  | while IFS= read -r line; do printf '\r%s' "$line"; done
+echo
+stop_nodes
+wall=$(python -c "import time, sys; print(f'{time.time() - float(sys.argv[1]):.1f}')" "$start")
+grep -h "closed" "$OUT/logs/recorder_progress.log" || true
+label=$([[ $CONTROLLER == cl ]] && echo CL-HBVS || echo Ad-HBVS)
+python -m clhbvs_ros.bag_plot "$OUT/bag" --labels "$label" --png "$OUT/fig5.png" \
+  --csv "$OUT/run.csv" --table "$OUT/table.md"
+rtf=$(python -c "print(f'{float(\"$DURATION\") / float(\"$wall\"):.2f}')")
+echo "demo_sim: wall time $wall s for $DURATION s of sim time (real-time factor $rtf)"
+echo "results: $OUT/fig5.png $OUT/run.csv $OUT/table.md $OUT/bag"
