@@ -28,9 +28,10 @@ def read_bag(path):
     from rosbags.typesys import get_typestore, Stores
     wanted = {"/clhbvs/e_v", "/clhbvs/e_omega", "/clhbvs/x_hat", "/clhbvs/scalars",
               "/homography/points", "/joint_states", "/effort_controller/commands",
-              "/ground_truth/tag_corners"}
+              "/ground_truth/tag_corners", "/clhbvs/reference"}
     out = {t: [] for t in wanted}
-    with AnyReader([os.path.abspath(path)],
+    from pathlib import Path
+    with AnyReader([Path(path).resolve()],
                    default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         conns = [c for c in reader.connections if c.topic in wanted]
         for conn, t_ns, raw in reader.messages(connections=conns):
@@ -78,8 +79,16 @@ def series(bag, label, x_true=None, dt=0.01):
            if m.polygon.points]
     S["u"] = _interp(t, [p[0] for p in pts], [p[1].x for p in pts])
     S["v"] = _interp(t, [p[0] for p in pts], [p[1].y for p in pts])
-    S["u_r"] = S["u"] - S["u_err"]
-    S["v_r"] = S["v"] - S["v_err"]
+    # references: piecewise constant, the median of u - u~ between reference switches
+    switches = [tt for tt, _ in bag.get("/clhbvs/reference", [])][1:]
+    seg = np.searchsorted(np.asarray(switches), t, side="right")
+    for key, err in (("u", "u_err"), ("v", "v_err")):
+        ref = np.full(t.size, np.nan)
+        for k in np.unique(seg):
+            d = (S[key] - S[err])[seg == k]
+            if np.any(np.isfinite(d)):
+                ref[seg == k] = np.nanmedian(d)
+        S[f"{key}_r"] = ref
     gt = bag["/ground_truth/tag_corners"]
     S["z"] = _interp(t, [_stamp(m) for _, m in gt], [m.polygon.points[0].z for _, m in gt])
     S["z_r"] = S["alpha"] * S["z"]                   # alpha = z_r / z
@@ -92,6 +101,7 @@ def series(bag, label, x_true=None, dt=0.01):
     S["q"] = _interp(t, [_stamp(m) for _, m in js], [list(m.position)[:7] for _, m in js])
     cmd = bag["/effort_controller/commands"]
     S["tau"] = _interp(t, [tt for tt, _ in cmd], [list(m.data)[:7] for _, m in cmd])
+    S["tau_label"] = "commanded tau"       # without g(q) when the robot compensates gravity
     return S
 
 

@@ -46,7 +46,8 @@ def plot_fig5(runs, path, title=None):
                          fontsize=7)
     labels = ["(a) pixel error [px]", "(b) pixel trajectory [px]", "(c) depth ratio alpha",
               "(d) ||e_omega|| [rad]", "(e) ||x~|| [m]", "(f) depth [m]",
-              f"(g) q [rad] ({runs[0]['label']})", f"(h) tau [N m] ({runs[0]['label']})"]
+              f"(g) q [rad] ({runs[0]['label']})",
+              f"(h) {runs[0].get('tau_label', 'tau')} [N m] ({runs[0]['label']})"]
     for a, lab in zip(ax, labels):
         a.set_title(lab, loc="left", fontsize=10)
         a.grid(True, alpha=0.3)

@@ -46,13 +46,17 @@ start_node "$OUT/logs/controller_node.log" controller_node --ros-args --params-f
 start_node "$OUT/logs/sim_bridge.log" sim_bridge --ros-args --params-file "$CFG/sim_bridge.yaml" \
   -p "mode:=$MODE" -p wait_for_subscribers:=2 \
   -p "wait_for_publishers:=['/homography/points','/features/corners','/clhbvs/scalars']"
-"$CLHBVS_LIB/recorder" --ros-args -p "output:=$OUT/bag" -p "topics:=$TOPICS" \
-  -p "stop_at_sim_time_s:=$DURATION" 2>"$OUT/logs/recorder.log" | tee "$OUT/logs/recorder_progress.log" \
-  | while IFS= read -r line; do printf '\r%s' "$line"; done
+STOP=$(python -c "print(float('$DURATION'))")
+if ! "$CLHBVS_LIB/recorder" --ros-args -p "output:=$OUT/bag" -p "topics:=$TOPICS" \
+    -p "stop_at_sim_time_s:=$STOP" 2>"$OUT/logs/recorder.log" | tee "$OUT/logs/recorder_progress.log" \
+    | while IFS= read -r line; do if [[ -t 1 ]]; then printf '\r%s' "$line"; else echo "$line"; fi; done; then
+  echo; tail -n 5 "$OUT/logs/recorder.log" >&2
+  echo "demo_sim: error: the recorder failed (logs in $OUT/logs)" >&2
+  exit 1
+fi
 echo
 stop_nodes
 wall=$(python -c "import time, sys; print(f'{time.time() - float(sys.argv[1]):.1f}')" "$start")
-grep -h "closed" "$OUT/logs/recorder_progress.log" || true
 label=$([[ $CONTROLLER == cl ]] && echo CL-HBVS || echo Ad-HBVS)
 python -m clhbvs_ros.bag_plot "$OUT/bag" --labels "$label" --png "$OUT/fig5.png" \
   --csv "$OUT/run.csv" --table "$OUT/table.md"

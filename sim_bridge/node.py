@@ -23,7 +23,6 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point32, PolygonStamped, PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64MultiArray
@@ -76,9 +75,11 @@ class SimBridge(Node):
 
     def __init__(self):
         super().__init__("sim_bridge")
-        for name, (default, desc) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=desc))
-        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        from clhbvs_ros.nodes.common import ConfigError, declare
+        try:
+            p = declare(self, PARAMETERS)
+        except ConfigError as exc:
+            raise ParameterError(str(exc)) from None
         self.p = p
         self._check_parameters(p)
         from clhbvs_ros.core.scenario import load_scenario
@@ -291,9 +292,14 @@ class SimBridge(Node):
             msg.encoding = "mono8" if mono else "rgb8"
             msg.step = msg.width * (1 if mono else 3)
             msg.data = img.tobytes()
-            self.pub_img.publish(msg)
-            self.pub_info.publish(self._camera_info(stamp))
-            self._publish_ground_truth(qpos, stamp)
+            try:
+                self.pub_img.publish(msg)
+                self.pub_info.publish(self._camera_info(stamp))
+                self._publish_ground_truth(qpos, stamp)
+            except Exception:
+                if rclpy.ok():
+                    raise
+                break                             # shutting down
             self.render_ms.append((time.perf_counter() - t0) * 1e3)
             self.frames += 1
             self.render_done.set()
@@ -399,12 +405,19 @@ class SimBridge(Node):
                 said = True
             time.sleep(0.01)
 
+    def _wait_render(self):
+        while not self.render_done.wait(timeout=0.1):
+            if self.stop or not rclpy.ok():
+                return False
+        return True
+
     def _request_frame(self, qpos, wait):
         if wait:
-            self.render_done.wait()
+            if not self._wait_render():
+                return
             self.render_done.clear()
             self.render_queue.put((qpos, self.phys.time))
-            self.render_done.wait()              # lockstep: the image is out before we step
+            self._wait_render()                  # lockstep: the image is out before we step
         else:
             try:                                 # realtime: never stall physics
                 self.render_done.clear()

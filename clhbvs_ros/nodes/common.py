@@ -43,10 +43,19 @@ def declare(node, parameters, read_only=()):
 
     Names in ``read_only`` can be set at start (parameter file, -p) but not changed later.
     """
+    from rclpy.exceptions import InvalidParameterTypeException
     values = {}
     for name, (default, desc) in parameters.items():
-        node.declare_parameter(name, default, ParameterDescriptor(
-            description=desc, read_only=name in read_only))
+        try:
+            node.declare_parameter(name, default, ParameterDescriptor(
+                description=desc, read_only=name in read_only))
+        except InvalidParameterTypeException as exc:
+            kind = type(default).__name__ if not isinstance(default, list) else \
+                f"list of {type(default[0]).__name__}" if default else "list"
+            value = str(exc).split(" to ")[1].split(" of type")[0] if " to " in str(exc) \
+                else "?"
+            raise ConfigError(f"parameter {name} = {value}: expected a {kind} "
+                              f"(e.g. {default!r})") from None
         values[name] = node.get_parameter(name).value
     return values
 

@@ -1,0 +1,90 @@
+"""The recorder (no message lost, bags decode with rclpy) and the demo script end to end."""
+
+import os
+import signal
+import subprocess
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from ros_helpers import domain_id, Proc
+
+
+def _read(bag):
+    from pathlib import Path
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import get_typestore, Stores
+    out = {}
+    with AnyReader([Path(bag)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
+        for conn, t_ns, raw in r.messages():
+            out.setdefault(conn.topic, []).append((t_ns, conn.msgtype, raw))
+    return out
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_recorder_keeps_every_message_published_before_it_stops(ros_node, tmp_path, sig):
+    from rclpy.serialization import deserialize_message
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from clhbvs_ros.nodes.common import seconds_stamp
+    pub = ros_node.create_publisher(JointState, "/rec_test/joints", 100)
+    clock = ros_node.create_publisher(Clock, "/clock", 10)
+    bag = tmp_path / "bag"
+    rec = Proc("recorder", "-p", f"output:={bag}", "-p", "topics:=['/rec_test/joints']",
+               "-p", "progress_period_s:=0.0", log_path=tmp_path / "rec.log")
+    try:
+        assert ros_node.spin(lambda: pub.get_subscription_count() > 0, 30.0), rec.output()
+        sent = 0
+        for k in range(1200):
+            msg = JointState()
+            msg.header.stamp = seconds_stamp(k * 0.001)
+            if k % 2:                                   # every other one: empty arrays
+                msg.name = ["a", "b"]
+                msg.position = [float(k), 0.5]
+            clock.publish(Clock(clock=msg.header.stamp))
+            if k == 800:
+                rec.p.send_signal(sig)                  # stop while messages are flowing
+            if k < 800:
+                sent += 1
+            pub.publish(msg)
+            ros_node.spin(lambda: False, 0.0005)
+        assert rec.p.wait(timeout=20) == 0, rec.output()
+    finally:
+        rec.stop()
+    msgs = _read(bag)["/rec_test/joints"]
+    stamps = [deserialize_message(raw, JointState).header.stamp for _, _, raw in msgs]
+    got = {s.sec * 1000 + round(s.nanosec / 1e6) for s in stamps}
+    assert set(range(sent)) <= got, sorted(set(range(sent)) - got)[:10]
+    # bag times are the sim time of /clock, not the wall clock
+    assert max(t for t, _, _ in msgs) < 2e9
+    assert "closed" in rec.output()
+
+
+def test_demo_script_short_run_leaves_results_and_no_processes(tmp_path):
+    out = tmp_path / "demo"
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()))
+    r = subprocess.run(["bash", os.path.join(ROOT, "scripts", "demo_sim.sh"), "--duration",
+                        "3", "--out", str(out)], capture_output=True, text=True, env=env,
+                       timeout=300)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert "real-time factor" in r.stdout
+    for f in ("fig5.png", "run.csv", "table.md"):
+        assert (out / f).stat().st_size > 0, f
+    msgs = _read(out / "bag")
+    for topic in ("/joint_states", "/effort_controller/commands", "/camera/color/camera_info",
+                  "/features/corners", "/homography/transform", "/homography/points",
+                  "/clhbvs/e_v", "/clhbvs/scalars", "/ground_truth/tag_corners"):
+        assert topic in msgs, topic
+    n_js = len(msgs["/joint_states"])
+    assert n_js >= 3000 and len(msgs["/effort_controller/commands"]) >= n_js - 2
+    # torque commands stay within the limits, and so does their rate
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import Float64MultiArray
+    tau = np.array([deserialize_message(raw, Float64MultiArray).data
+                    for _, _, raw in msgs["/effort_controller/commands"]])
+    assert np.all(np.abs(tau) <= np.array([87, 87, 87, 87, 12, 12, 12]) + 1e-9)
+    assert np.all(np.abs(np.diff(tau, axis=0)) <= 1.0 + 1e-9)
+    left = subprocess.run(["pgrep", "-f", os.path.join(ROOT, "install", "clhbvs_ros", "lib")],
+                          capture_output=True, text=True)
+    assert left.stdout.strip() == "", left.stdout
