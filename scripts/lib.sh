@@ -25,14 +25,7 @@ stop_nodes() {
   clean_shm
 }
 
-# Fast DDS shared-memory segments and locks of processes that no longer exist
+# Fast DDS shared-memory files that no running process uses (others are left alone)
 clean_shm() {
-  local f pid
-  for f in /dev/shm/fastrtps_* /dev/shm/sem.fastrtps_*; do
-    [[ -e "$f" ]] || continue
-    pid=""
-    [[ "$f" =~ _([0-9]+)_ ]] && pid="${BASH_REMATCH[1]}"
-    rm -f "$f" 2>/dev/null || true
-  done 2>/dev/null
-  true
+  python3 "$CLHBVS_ROOT/scripts/clean_shm.py" 2>/dev/null || true
 }

@@ -85,6 +85,43 @@ def test_demo_script_short_run_leaves_results_and_no_processes(tmp_path):
                     for _, _, raw in msgs["/effort_controller/commands"]])
     assert np.all(np.abs(tau) <= np.array([87, 87, 87, 87, 12, 12, 12]) + 1e-9)
     assert np.all(np.abs(np.diff(tau, axis=0)) <= 1.0 + 1e-9)
-    left = subprocess.run(["pgrep", "-f", os.path.join(ROOT, "install", "clhbvs_ros", "lib")],
-                          capture_output=True, text=True)
-    assert left.stdout.strip() == "", left.stdout
+    assert _our_processes(domain_id()) == []
+
+
+def _our_processes(domain):
+    """PIDs of clhbvs_ros executables running on ROS domain ``domain``."""
+    lib = os.path.join(ROOT, "install", "clhbvs_ros", "lib")
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                cmd = f.read().decode(errors="replace")
+            with open(f"/proc/{pid}/environ", "rb") as f:
+                env = f.read().split(b"\0")
+        except OSError:
+            continue
+        if lib in cmd and f"ROS_DOMAIN_ID={domain}".encode() in env:
+            found.append((int(pid), cmd.replace("\0", " ")[:120]))
+    return found
+
+
+def test_clean_shm_removes_only_unused_fast_dds_files(tmp_path):
+    stale = "/dev/shm/fastrtps_clhbvs_test_stale"
+    held = "/dev/shm/fastrtps_clhbvs_test_held"
+    for path in (stale, held):
+        with open(path, "w") as f:
+            f.write("x")
+    holder = subprocess.Popen(["python3", "-c", f"f = open('{held}'); import time; "
+                               f"time.sleep(30)"])
+    try:
+        import time
+        time.sleep(0.5)
+        subprocess.run(["python3", os.path.join(ROOT, "scripts", "clean_shm.py")], check=True)
+        assert not os.path.exists(stale)
+        assert os.path.exists(held)                  # still open by a running process
+    finally:
+        holder.kill()
+        holder.wait()
+        for path in (stale, held):
+            if os.path.exists(path):
+                os.remove(path)
