@@ -1,0 +1,201 @@
+"""ROS benchmarks: controller latency at 1 kHz, vision pipeline latency; figures printed.
+
+Usage (environment of .venv/env.sh): ``python -m clhbvs_ros.bench_ros [--seconds S]``
+
+* joint_state -> command round trip of controller_node (another process) at 1 kHz real
+  time, with fresh measurements (it servos), p50/p99 and the share of cycles over 1 ms and
+  2 ms; its compute time per tick (p50/p99, from /clhbvs/scalars); the same round trip
+  through a bare rclpy echo node (the peer: what rclpy itself costs);
+* image -> /homography/transform latency across processes (sim_bridge realtime +
+  feature_node + homography_node), p50/p99, with and without the shared-memory profile.
+"""
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+_LIB = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "install",
+                    "clhbvs_ros", "lib", "clhbvs_ros")
+_ECHO = """
+import rclpy, signal
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+rclpy.init()
+n = Node('echo')
+pub = n.create_publisher(Float64MultiArray, '/effort_controller/commands', 10)
+out = Float64MultiArray()
+def cb(m):
+    out.data = [0.0] * 7
+    pub.publish(out)
+n.create_subscription(JointState, '/joint_states', cb, 10)
+signal.signal(signal.SIGINT, lambda *a: rclpy.try_shutdown())
+while rclpy.ok():
+    rclpy.spin_once(n, timeout_sec=0.1)
+"""
+
+
+def _config(name):
+    from clhbvs_ros.paths import config_path
+    return config_path(name)
+
+
+def round_trip(cmd, seconds, measure_ticks=False):
+    """Publish /joint_states at 1 kHz to the process ``cmd``; time each command's arrival."""
+    import rclpy
+    from geometry_msgs.msg import Point32, PolygonStamped, TransformStamped
+    from rclpy.node import Node
+    from sensor_msgs.msg import CameraInfo, JointState
+    from std_msgs.msg import Float64MultiArray
+    from clhbvs_ros.nodes.common import seconds_stamp
+    from clhbvs_ros.vision.reference import load_reference
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    rclpy.init()
+    node = Node("bench_round_trip")
+    from collections import deque
+    outstanding, lat, ticks = deque(), [], []
+    js_pub = node.create_publisher(JointState, "/joint_states", 10)
+    info_pub = node.create_publisher(CameraInfo, "/camera/color/camera_info", 10)
+    tf_pub = node.create_publisher(TransformStamped, "/homography/transform", 10)
+    pts_pub = node.create_publisher(PolygonStamped, "/homography/points", 10)
+
+    def on_cmd(msg):
+        # one command per joint state, in order: the oldest unanswered one is this one's
+        if outstanding:
+            lat.append(time.perf_counter() - outstanding.popleft())
+
+    def on_scalars(msg):
+        d = dict(zip(msg.name, msg.position))
+        if "tick_us" in d:
+            ticks.append(d["tick_us"])
+    node.create_subscription(Float64MultiArray, "/effort_controller/commands", on_cmd, 10)
+    node.create_subscription(JointState, "/clhbvs/scalars", on_scalars, 10)
+    ref = load_reference(_config("reference_pose_1.yaml"))
+    msg = JointState()
+    msg.name = [f"panda_joint{i}" for i in range(1, 8)]
+    msg.position = [0.349, -0.785, 0.0, -2.356, -0.349, 1.920, 1.047]
+    msg.velocity = [0.0] * 7
+    try:
+        end = time.monotonic() + 30
+        while js_pub.get_subscription_count() == 0 and time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        time.sleep(1.0)
+        t_sim = 0.0
+        start = time.perf_counter()
+        n = int(seconds * 1000)
+        for k in range(n):
+            target = start + k * 1e-3
+            while time.perf_counter() < target:
+                rclpy.spin_once(node, timeout_sec=0.0)
+            t_sim += 1e-3
+            stamp = seconds_stamp(t_sim)
+            if k % 33 == 0:                    # a fresh 30 Hz measurement: it servos
+                info = CameraInfo()
+                info.header.stamp = stamp
+                info.k = [612.0, 0.0, 322.0, 0.0, 612.0, 234.0, 0.0, 0.0, 1.0]
+                info_pub.publish(info)
+                tf = TransformStamped()
+                tf.header.stamp = stamp
+                tf.child_frame_id = ref.name
+                tf.transform.rotation.w = 1.0
+                tf_pub.publish(tf)
+                pts = PolygonStamped()
+                pts.header.stamp = stamp
+                pts.polygon.points = [Point32(x=float(u + 3.0), y=float(v), z=1.01)
+                                      for u, v in ref.pixels]
+                pts_pub.publish(pts)
+            msg.header.stamp = stamp
+            outstanding.append(time.perf_counter())
+            js_pub.publish(msg)
+        end = time.perf_counter() + 1.0
+        while outstanding and time.perf_counter() < end:
+            rclpy.spin_once(node, timeout_sec=0.01)
+    finally:
+        proc.send_signal(2)
+        proc.wait(timeout=10)
+        node.destroy_node()
+        rclpy.shutdown()
+    return np.array(lat) * 1e3, len(outstanding), np.array(ticks)
+
+
+def vision_latency(seconds, shm):
+    """Image stamp -> homography publish latency [ms] across processes."""
+    import rclpy
+    from geometry_msgs.msg import TransformStamped
+    from rclpy.node import Node
+    from sensor_msgs.msg import Image
+    env = dict(os.environ)
+    if not shm:
+        env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
+    procs = [subprocess.Popen([os.path.join(_LIB, exe), "--ros-args", *args], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for exe, args in (("sim_bridge", ["-p", "mode:=realtime", "-p",
+                                               "initial_pose:=pose1"]),
+                               ("feature_node", ["--params-file", _config("features.yaml")]),
+                               ("homography_node", ["--params-file",
+                                                    _config("homography.yaml")]))]
+    if not shm:
+        os.environ.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
+    rclpy.init()
+    node = Node("bench_vision")
+    img_t, tf_t = {}, {}
+
+    def key(m):
+        return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+    node.create_subscription(Image, "/camera/color/image_raw",
+                             lambda m: img_t.setdefault(key(m), time.perf_counter()), 5)
+    node.create_subscription(TransformStamped, "/homography/transform",
+                             lambda m: tf_t.setdefault(key(m), time.perf_counter()), 10)
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < seconds + 3:
+            rclpy.spin_once(node, timeout_sec=0.01)
+    finally:
+        for p in procs:
+            p.send_signal(2)
+        for p in procs:
+            p.wait(timeout=10)
+        node.destroy_node()
+        rclpy.shutdown()
+    common = sorted(set(img_t) & set(tf_t))[30:]          # skip start-up
+    return np.array([(tf_t[k] - img_t[k]) * 1e3 for k in common])
+
+
+def _pct(a, q):
+    return float(np.percentile(a, q)) if len(a) else float("nan")
+
+
+def main(argv=None):
+    """Run and print."""
+    ap = argparse.ArgumentParser(prog="python -m clhbvs_ros.bench_ros")
+    ap.add_argument("--seconds", type=float, default=60.0, help="length of the 1 kHz runs")
+    ap.add_argument("--vision-seconds", type=float, default=10.0)
+    args = ap.parse_args(argv)
+    ctl = [os.path.join(_LIB, "controller_node"), "--ros-args", "--params-file",
+           _config("controller.yaml"), "-p", "switch_period_s:=0.0"]
+    lat, missed, ticks = round_trip(ctl, args.seconds)
+    print(f"controller_node joint_state->command at 1 kHz for {args.seconds:.0f} s: p50 "
+          f"{_pct(lat, 50):.3f} ms, p99 {_pct(lat, 99):.3f} ms, > 1 ms "
+          f"{100 * np.mean(lat > 1):.2f} %, > 2 ms {100 * np.mean(lat > 2):.3f} %, missed "
+          f"{missed}   [goals p50 <= 0.35, p99 <= 1 ms, none over 2 ms]")
+    print(f"controller_node compute per tick: p50 {_pct(ticks, 50):.0f} us, p99 "
+          f"{_pct(ticks, 99):.0f} us (every 10th tick, from /clhbvs/scalars)")
+    peer, peer_missed, _ = round_trip([sys.executable, "-c", _ECHO], args.seconds)
+    print(f"peer: bare rclpy echo node, same harness: p50 {_pct(peer, 50):.3f} ms, p99 "
+          f"{_pct(peer, 99):.3f} ms, missed {peer_missed}; controller/peer p50 ratio "
+          f"{_pct(lat, 50) / _pct(peer, 50):.2f}")
+    for shm in (True, False):
+        v = vision_latency(args.vision_seconds, shm)
+        kind = "shared-memory profile" if shm else "default Fast DDS"
+        print(f"image -> homography across processes ({kind}): p50 {_pct(v, 50):.1f} ms, "
+              f"p99 {_pct(v, 99):.1f} ms over {v.size} frames   [goal p50 <= 5 ms with the "
+              f"profile]")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
