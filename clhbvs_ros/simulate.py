@@ -60,6 +60,10 @@ def build_parser():
     ap.add_argument("--seed", default="0", help="noise seed (integer)")
     ap.add_argument("--torque-limits", action="store_true",
                     help="clamp torques to the Panda's limits (the paper's sim does not)")
+    ap.add_argument("--vision-delay", default="0",
+                    help="latency of each measurement [s] (a real vision pipeline; default 0)")
+    ap.add_argument("--switch-ramp", default="0",
+                    help="ramp K_p, K_omega over this time after each switch [s] (default 0)")
     ap.add_argument("--metrics", required=True, help="output JSON file")
     ap.add_argument("--plot", default=None, help="output PNG with the 8 panels of Fig. 5")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -90,6 +94,8 @@ def main(argv=None):
                                                              args.camera_rate, minimum=0)
         noise = _number("--pixel-noise", args.pixel_noise, minimum=0)
         seed = _number("--seed", args.seed, minimum=0, integer=True)
+        delay = _number("--vision-delay", args.vision_delay, minimum=0)
+        ramp = _number("--switch-ramp", args.switch_ramp, minimum=0)
     except ValueError as exc:
         return _fail(str(exc))
     # Heavy imports after argument checks, so bad input answers at once.
@@ -105,7 +111,8 @@ def main(argv=None):
     results, series = {}, []
     for name in names:
         sim = OfflineSimulation(scenario, name, camera_rate_hz=rate, pixel_noise=noise,
-                                seed=seed, torque_limits=args.torque_limits)
+                                seed=seed, torque_limits=args.torque_limits,
+                                vision_delay_s=delay, switch_ramp_s=ramp)
         progress = None if args.quiet else _Progress(f"{name.upper()}-HBVS", duration)
         res = sim.run(duration, progress=progress)
         results[name] = res.metrics

@@ -21,6 +21,7 @@ controller_node:
     reference_files: [reference_pose_1.yaml, reference_pose_2.yaml, reference_pose_3.yaml]
     reference_sequence: [pose1, pose2, pose3, pose2]
     switch_period_s: 25.0
+    switch_ramp_s: 0.0                   # demo uses 0.5: keeps the tag in view after switches
     reference_topic: /clhbvs/reference
     measurement_timeout_s: 0.2
     vision_delay_s: 0.0                  # demo (lockstep) uses 0.034: deterministic runs

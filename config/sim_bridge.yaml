@@ -14,7 +14,10 @@ sim_bridge:
     wait_for_subscribers: 1             # lockstep: joint-state subscribers to wait for
     wait_for_publishers: [""]           # lockstep: topics whose publishers must be up first
     hold_damping: [10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0]
-    occlude_start_s: -1.0               # fault injection (black images); < 0: off
-    occlude_duration_s: 0.0
+    fault_start_s: -1.0                 # fault injection window [s sim time]; < 0: off
+    fault_duration_s: 0.0
+    fault_occlude: false                # black images (tag occluded)
+    fault_drop_fraction: 0.0            # share of frames not published
+    fault_latency_s: 0.0                # extra image latency [s sim time]
     base_frame: panda_link0
     camera_frame: camera_color_optical_frame

@@ -42,7 +42,7 @@ start=$(date +%s.%N)
 start_node "$OUT/logs/feature_node.log" feature_node --ros-args --params-file "$CFG/features.yaml"
 start_node "$OUT/logs/homography_node.log" homography_node --ros-args --params-file "$CFG/homography.yaml"
 start_node "$OUT/logs/controller_node.log" controller_node --ros-args --params-file "$CFG/controller.yaml" \
-  -p "kappa:=$KAPPA" -p "vision_delay_s:=$DELAY"
+  -p "kappa:=$KAPPA" -p "vision_delay_s:=$DELAY" -p switch_ramp_s:=0.5
 start_node "$OUT/logs/sim_bridge.log" sim_bridge --ros-args --params-file "$CFG/sim_bridge.yaml" \
   -p "mode:=$MODE" -p wait_for_subscribers:=2 \
   -p "wait_for_publishers:=['/homography/points','/features/corners','/clhbvs/scalars']"

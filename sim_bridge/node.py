@@ -54,8 +54,12 @@ PARAMETERS = {
                             "(e.g. /homography/points: the vision pipeline is up) and, then, "
                             "for a subscriber of the images"),
     "hold_damping": ([10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0], "hold damping [N m s/rad]"),
-    "occlude_start_s": (-1.0, "fault injection: black images from this sim time [s] (<0: off)"),
-    "occlude_duration_s": (0.0, "fault injection: duration of the occlusion [s]"),
+    "fault_start_s": (-1.0, "fault injection window start [s sim time] (< 0: no faults)"),
+    "fault_duration_s": (0.0, "fault injection window length [s]"),
+    "fault_occlude": (False, "in the window: black images (tag occluded)"),
+    "fault_drop_fraction": (0.0, "in the window: this fraction of frames is not published"),
+    "fault_latency_s": (0.0, "in the window: images are published this long after capture "
+                        "[s sim time]"),
     "base_frame": ("panda_link0", "world frame id {B}"),
     "camera_frame": ("camera_color_optical_frame", "camera optical frame id"),
 }
@@ -127,6 +131,7 @@ class SimBridge(Node):
         self.hold_reported = False
         self.stop = False
         self.render_queue = queue.Queue(maxsize=1)
+        self.delayed = []                         # (publish time, image, info): latency fault
         self.render_done = threading.Event()
         self.render_done.set()
         self.frames = 0
@@ -155,6 +160,10 @@ class SimBridge(Node):
         for name in ("camera_rate_hz", "command_timeout_s", "lockstep_timeout_s"):
             if not p[name] > 0:
                 raise ParameterError(f"parameter {name} = {p[name]!r}: must be > 0")
+        if not 0.0 <= p["fault_drop_fraction"] <= 1.0 or p["fault_latency_s"] < 0 or \
+                p["fault_duration_s"] < 0:
+            raise ParameterError("parameters fault_drop_fraction must be in [0, 1], "
+                                 "fault_latency_s and fault_duration_s >= 0")
         if len(p["hold_damping"]) != 7 or min(p["hold_damping"]) < 0:
             raise ParameterError(f"parameter hold_damping = {list(p['hold_damping'])}: "
                                  f"expected 7 values >= 0")
@@ -271,16 +280,21 @@ class SimBridge(Node):
             self.get_logger().error(f"camera disabled: cannot create the renderer ({exc}); "
                                     f"set MUJOCO_GL=egl and install libegl1")
             return
-        occ_start = self.p["occlude_start_s"]
-        occ_end = occ_start + self.p["occlude_duration_s"]
+        f_start = self.p["fault_start_s"]
+        f_end = f_start + self.p["fault_duration_s"]
+        drop = float(self.p["fault_drop_fraction"])
         mono = self.p["image_encoding"] == "mono8"
+        n_frame = 0
         while not self.stop:
             try:
                 qpos, t = self.render_queue.get(timeout=0.1)
             except queue.Empty:
                 continue
             t0 = time.perf_counter()
-            img = cam.render(qpos, occlude=occ_start >= 0 and occ_start <= t < occ_end)
+            fault = f_start >= 0 and f_start <= t < f_end
+            img = cam.render(qpos, occlude=fault and self.p["fault_occlude"])
+            n_frame += 1
+            dropped = fault and int(n_frame * drop) > int((n_frame - 1) * drop)
             if mono:
                 img = np.ascontiguousarray(
                     (img @ np.array([0.299, 0.587, 0.114])).round().astype(np.uint8))
@@ -293,9 +307,16 @@ class SimBridge(Node):
             msg.step = msg.width * (1 if mono else 3)
             msg.data = img.tobytes()
             try:
-                self.pub_img.publish(msg)
-                self.pub_info.publish(self._camera_info(stamp))
                 self._publish_ground_truth(qpos, stamp)
+                if dropped:
+                    pass                          # fault: this frame never leaves the camera
+                elif fault and self.p["fault_latency_s"] > 0:
+                    with self.lock:               # published by the physics loop, later
+                        self.delayed.append((t + self.p["fault_latency_s"], msg,
+                                             self._camera_info(stamp)))
+                else:
+                    self.pub_img.publish(msg)
+                    self.pub_info.publish(self._camera_info(stamp))
             except Exception:
                 if rclpy.ok():
                     raise
@@ -356,6 +377,10 @@ class SimBridge(Node):
                 with self.lock:
                     count = self.cmd_count
                     qpos = self._publish_state()
+                    while self.delayed and self.delayed[0][0] <= self.phys.time + 1e-9:
+                        _, img_msg, info_msg = self.delayed.pop(0)
+                        self.pub_img.publish(img_msg)
+                        self.pub_info.publish(info_msg)
                 if self.phys.steps % self.frame_ticks == 0:
                     self._request_frame(qpos, lockstep)
                 if lockstep:

@@ -116,6 +116,9 @@ class CLHBVSController:
         self.p_r = None
         self.e_v = self.e_omega = self._ab_e = None
         self.alpha = 1.0
+        # Scale of K_p and K_omega in [0, 1] (1: the paper's law). A ramp from 0 to 1 after
+        # a reference switch softens the step in e_v, e_omega (an option, off by default).
+        self.gain_scale = 1.0
 
     def reset(self):
         """Restore the initial estimate and forget the learning memory."""
@@ -165,8 +168,9 @@ class CLHBVSController:
         Kc0 = K_c(self.K, np.array([p[0], p[1], 0.0]))   # K - p_0 k_3^T, eq. (21)
         # K_e = Kc0 c_R_b, so K_e^T K_p e_v = c_R_b^T a and the rotation term of (25)
         # is J_w^T c_R_b^T b with:
-        a = Kc0.T @ (g.K_p * self.e_v)
-        b = L_omega(self.e_omega).T @ (g.K_omega * self.e_omega)                       # (16)
+        s = self.gain_scale
+        a = Kc0.T @ ((s * g.K_p) * self.e_v)
+        b = L_omega(self.e_omega).T @ ((s * g.K_omega) * self.e_omega)                 # (16)
         # c_R_b^T = b_R_e c_R_e^T: keep c_R_e^T [alpha a, b] so a tick needs one product.
         # (The sign factors are +1; see their definition below.)
         ab = np.column_stack([(self.translation_sign * alpha) * a, self.rotation_sign * b])

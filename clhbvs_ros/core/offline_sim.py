@@ -63,11 +63,14 @@ class OfflineSimulation:
         1000 N m/s, like the robot (off in the paper's sim).
     vision_delay_s : apply each image's measurement this long after its capture (the
         latency of a real vision pipeline; 0 in the paper's sim).
+    switch_ramp_s : after each reference switch (not the start), ramp K_p and K_omega
+        from 0 to their values over this time (0: the paper's step).
 
     """
 
     def __init__(self, scenario, controller="cl", camera_rate_hz=None, pixel_noise=0.0,
-                 seed=0, record_every=10, torque_limits=False, vision_delay_s=0.0):
+                 seed=0, record_every=10, torque_limits=False, vision_delay_s=0.0,
+                 switch_ramp_s=0.0):
         if controller not in ("cl", "ad"):
             raise ValueError(f"unknown controller {controller!r} (expected 'cl' or 'ad')")
         self.sc = scenario
@@ -89,6 +92,7 @@ class OfflineSimulation:
         self.limiter = TorqueLimiter(dt=float(self.mj_model.opt.timestep)) \
             if torque_limits else None
         self.vision_delay_s = float(vision_delay_s)
+        self.switch_ramp_s = float(switch_ramp_s)
         self.dt = float(self.mj_model.opt.timestep)
         self.flange_id = self.mj_model.body(scenario.ee_frame).id
         self.robot = RobotModel(scenario.model_path, scenario.ee_frame)
@@ -194,6 +198,9 @@ class OfflineSimulation:
                     p_q = np.array([p_all[fi, 0], p_all[fi, 1], 1.0])
                     due.append((k + delay_ticks, p_q, hres.R, float(hres.alpha[fi]), in_view,
                                 t, kin))
+            if self.switch_ramp_s > 0 and k >= seg_ticks:
+                ctl.gain_scale = min(1.0, (k % seg_ticks) * self.dt / self.switch_ramp_s) \
+                    if k < len(sc.sequence) * seg_ticks else 1.0
             while due and due[0][0] <= k:            # measurements reach the controller
                 _, p_q, R_m, a_m, iv, t_img, kin_img = due.pop(0)
                 held = (p_q, R_m, a_m, iv)

@@ -53,6 +53,8 @@ PARAMETERS = {
                         "share/clhbvs_ros/config)"),
     "reference_sequence": (["pose1", "pose2", "pose3", "pose2"], "references in order"),
     "switch_period_s": (25.0, "time per reference [s]; <= 0: stay on the first"),
+    "switch_ramp_s": (0.0, "after a reference switch, ramp K_p and K_omega from 0 to their "
+                      "values over this time [s] (0: the paper's step)"),
     "reference_topic": ("/clhbvs/reference", "where the active reference is announced"),
     "measurement_timeout_s": (0.2, "hold when the latest measurement is older [s]"),
     "vision_delay_s": (0.0, "> 0: apply each image's measurement exactly this long after its "
@@ -102,6 +104,7 @@ class ControllerNode(Node):
         self.last_t = None
         self.t0 = None
         self.seq_index = -1
+        self.t_switch = None
         self.hold_reason = "no measurement yet"
         self.held_logged = None
         self.ticks = 0
@@ -156,9 +159,9 @@ class ControllerNode(Node):
         for name in ("measurement_timeout_s", "vision_wait_timeout_s"):
             if not p[name] > 0:
                 raise ConfigError(f"parameter {name} = {p[name]}: must be > 0")
-        if p["vision_delay_s"] < 0 or p["diagnostics_every"] < 1:
-            raise ConfigError("parameters vision_delay_s must be >= 0 and diagnostics_every "
-                              ">= 1")
+        if p["vision_delay_s"] < 0 or p["diagnostics_every"] < 1 or p["switch_ramp_s"] < 0:
+            raise ConfigError("parameters vision_delay_s and switch_ramp_s must be >= 0, "
+                              "diagnostics_every >= 1")
         self.limiter = TorqueLimiter(vec("tau_max", 7, True), vec("dtau_max", 7, True))
         self.refs = {}
         for f in p["reference_files"]:
@@ -361,6 +364,9 @@ class ControllerNode(Node):
         self.buffer.push(t, q, dq)
         self._schedule(t)
         kin = self.robot.kinematics(q)
+        ramp = self.p["switch_ramp_s"]
+        if ramp > 0 and self.t_switch is not None:
+            self.ctl.gain_scale = min(1.0, (t - self.t_switch) / ramp)
         self._take_measurements(t)
         fresh = self.measurement_t is not None and \
             t - self.measurement_t <= self.p["measurement_timeout_s"] and \
@@ -423,6 +429,8 @@ class ControllerNode(Node):
         if k != self.seq_index:
             old = self.seq_index
             self.seq_index = k
+            if old >= 0:
+                self.t_switch = t
             if old >= 0:                              # wait for the new reference's images
                 self.queue.clear()
                 self._expected.clear()

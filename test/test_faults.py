@@ -1,0 +1,55 @@
+"""Faults in the full ROS pipeline: each is survived, then the servo re-converges.
+
+Bridge in lockstep + feature, homography and controller nodes; faults injected by the
+bridge in a sim-time window after the first convergence; checked from the topics: the
+controller holds while it has no fresh measurement, the pixel error is back under 1 px
+afterwards, and the torque commands and their rate stay within the robot's limits.
+"""
+
+import numpy as np
+import pytest
+
+from test_controller_node import _pipeline, _stop_all, _t
+
+LIMITS = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
+
+
+def _run(ros_node, tmp_path, fault_args, until):
+    from geometry_msgs.msg import Vector3Stamped
+    from std_msgs.msg import Float64MultiArray
+    cmds, evs = [], []
+    ros_node.create_subscription(Float64MultiArray, "/effort_controller/commands",
+                                 lambda m: cmds.append(np.array(m.data)), 1000)
+    ros_node.create_subscription(Vector3Stamped, "/clhbvs/e_v",
+                                 lambda m: evs.append((_t(m), m.vector.x, m.vector.y)), 100)
+    procs = _pipeline(tmp_path, ("-p", "wait_for_subscribers:=2", *fault_args),
+                      ("-p", "switch_period_s:=1000.0"))
+    try:
+        assert ros_node.spin(lambda: bool(evs) and evs[-1][0] >= until, 300.0), \
+            "\n".join(p.output()[-1500:] for p in procs)
+        log = procs[-1].output()
+    finally:
+        _stop_all(procs)
+    tau = np.array(cmds)
+    assert np.all(np.abs(tau) <= LIMITS + 1e-9)
+    assert np.all(np.abs(np.diff(tau, axis=0)) <= 1.0 + 1e-9)      # 1000 N m/s at 1 kHz
+    return np.array(evs), log
+
+
+@pytest.mark.parametrize("name, fault", [
+    ("tag occluded for 1 s", ("-p", "fault_occlude:=true")),
+    ("50 % of frames dropped and +100 ms latency", ("-p", "fault_drop_fraction:=0.5",
+                                                    "-p", "fault_latency_s:=0.1")),
+])
+def test_fault_is_survived_and_the_servo_reconverges(ros_node, tmp_path, name, fault):
+    start, length, end = 6.0, 1.0, 11.0
+    evs, log = _run(ros_node, tmp_path, ("-p", f"fault_start_s:={start}", "-p",
+                                         f"fault_duration_s:={length}", *fault), end)
+    before = evs[(evs[:, 0] > start - 0.5) & (evs[:, 0] < start)]
+    after = evs[evs[:, 0] > end - 0.5]
+    print(f"\n{name}: |u~|, |v~| before the fault <= {np.abs(before[:, 1:]).max():.3f} px, at "
+          f"the end <= {np.abs(after[:, 1:]).max():.3f} px")
+    assert np.abs(after[:, 1:]).max() < 1.0
+    if "occluded" in name:
+        assert "holding (damping, learning frozen): measurement is" in log
+        assert log.count("measurements fresh: servoing") >= 2          # and resumed
