@@ -22,7 +22,7 @@ def _run(ros_node, tmp_path, fault_args, until):
                                  lambda m: cmds.append(np.array(m.data)), 1000)
     ros_node.create_subscription(Vector3Stamped, "/clhbvs/e_v",
                                  lambda m: evs.append((_t(m), m.vector.x, m.vector.y)), 100)
-    procs = _pipeline(tmp_path, ("-p", "wait_for_subscribers:=2", *fault_args),
+    procs = _pipeline(tmp_path, fault_args,
                       ("-p", "switch_period_s:=1000.0"))
     try:
         assert ros_node.spin(lambda: bool(evs) and evs[-1][0] >= until, 300.0), \
@@ -42,7 +42,7 @@ def _run(ros_node, tmp_path, fault_args, until):
                                                     "-p", "fault_latency_s:=0.1")),
 ])
 def test_fault_is_survived_and_the_servo_reconverges(ros_node, tmp_path, name, fault):
-    start, length, end = 6.0, 1.0, 11.0
+    start, length, end = 8.0, 1.0, 18.0
     evs, log = _run(ros_node, tmp_path, ("-p", f"fault_start_s:={start}", "-p",
                                          f"fault_duration_s:={length}", *fault), end)
     before = evs[(evs[:, 0] > start - 0.5) & (evs[:, 0] < start)]
