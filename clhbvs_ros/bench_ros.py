@@ -56,17 +56,16 @@ def round_trip(cmd, seconds, measure_ticks=False):
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     rclpy.init()
     node = Node("bench_round_trip")
-    from collections import deque
-    outstanding, lat, ticks = deque(), [], []
+    state = {"sent": None, "got": None}
+    lat, ticks, missed = [], [], [0]
     js_pub = node.create_publisher(JointState, "/joint_states", 10)
     info_pub = node.create_publisher(CameraInfo, "/camera/color/camera_info", 10)
     tf_pub = node.create_publisher(TransformStamped, "/homography/transform", 10)
     pts_pub = node.create_publisher(PolygonStamped, "/homography/points", 10)
 
     def on_cmd(msg):
-        # one command per joint state, in order: the oldest unanswered one is this one's
-        if outstanding:
-            lat.append(time.perf_counter() - outstanding.popleft())
+        if state["sent"] is not None and state["got"] is None:
+            state["got"] = time.perf_counter()
 
     def on_scalars(msg):
         d = dict(zip(msg.name, msg.position))
@@ -88,9 +87,12 @@ def round_trip(cmd, seconds, measure_ticks=False):
         start = time.perf_counter()
         n = int(seconds * 1000)
         for k in range(n):
-            target = start + k * 1e-3
-            while time.perf_counter() < target:
-                rclpy.spin_once(node, timeout_sec=0.0)
+            target = max(start + k * 1e-3, time.perf_counter())   # an overrun shifts on
+            while True:                        # wait (not spin hot) until the next period
+                left = target - time.perf_counter()
+                if left <= 0:
+                    break
+                rclpy.spin_once(node, timeout_sec=left)
             t_sim += 1e-3
             stamp = seconds_stamp(t_sim)
             if k % 33 == 0:                    # a fresh 30 Hz measurement: it servos
@@ -109,17 +111,25 @@ def round_trip(cmd, seconds, measure_ticks=False):
                                       for u, v in ref.pixels]
                 pts_pub.publish(pts)
             msg.header.stamp = stamp
-            outstanding.append(time.perf_counter())
+            # ping-pong: the command for this state (or 5 ms) before the next period
+            state["got"] = None
+            state["sent"] = time.perf_counter()
             js_pub.publish(msg)
-        end = time.perf_counter() + 1.0
-        while outstanding and time.perf_counter() < end:
-            rclpy.spin_once(node, timeout_sec=0.01)
+            deadline = state["sent"] + 0.005
+            while state["got"] is None and time.perf_counter() < deadline:
+                rclpy.spin_once(node, timeout_sec=max(0.0, deadline - time.perf_counter()))
+            if state["got"] is None:
+                missed[0] += 1
+            else:
+                lat.append(state["got"] - state["sent"])
+            state["sent"] = None
+            rclpy.spin_once(node, timeout_sec=0.0)     # late replies, scalars
     finally:
         proc.send_signal(2)
         proc.wait(timeout=10)
         node.destroy_node()
         rclpy.shutdown()
-    return np.array(lat) * 1e3, len(outstanding), np.array(ticks)
+    return np.array(lat) * 1e3, missed[0], np.array(ticks)
 
 
 def vision_latency(seconds, shm):

@@ -31,3 +31,10 @@ def share_dir():
 def config_path(*parts):
     """Return the path of a file under config/, e.g. ``scenarios/paper.yaml``."""
     return os.path.join(share_dir(), "config", *parts)
+
+
+def resolve_config(path):
+    """Return ``path`` if it exists (or is absolute), else the file of that name in config/."""
+    if os.path.isabs(path) or os.path.isfile(path):
+        return path
+    return config_path(path)

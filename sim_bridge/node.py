@@ -8,25 +8,22 @@ See README "sim_bridge" for every parameter.
 """
 
 import queue
-import signal
-import sys
 import threading
 import time
 
 import numpy as np
 
 import rclpy
-import rclpy.signals
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point32, PolygonStamped, PoseStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
+
+from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run
 
 COMMAND_TOPIC = "/effort_controller/commands"
 COMMAND_TYPE = "std_msgs/msg/Float64MultiArray"
@@ -65,13 +62,8 @@ PARAMETERS = {
 }
 
 
-class ParameterError(ValueError):
-    """A parameter value the bridge cannot use."""
-
-
-def _reliable(depth):
-    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
-                      history=HistoryPolicy.KEEP_LAST)
+class ParameterError(ConfigError):
+    """A parameter value the bridge cannot use (one line, exit code 2)."""
 
 
 class SimBridge(Node):
@@ -79,42 +71,46 @@ class SimBridge(Node):
 
     def __init__(self):
         super().__init__("sim_bridge")
-        from clhbvs_ros.nodes.common import ConfigError, declare
-        try:
-            p = declare(self, PARAMETERS)
-        except ConfigError as exc:
-            raise ParameterError(str(exc)) from None
+        p = declare(self, PARAMETERS)
         self.p = p
         self._check_parameters(p)
         from clhbvs_ros.core.scenario import load_scenario
         from clhbvs_ros.paths import config_path
         from .physics import BridgePhysics
+        from clhbvs_ros.core.scenario import ScenarioError
+        from .scene import SceneError
         path = p["scenario"] or config_path("scenarios", "paper.yaml")
-        self.scenario = load_scenario(path)          # ScenarioError -> main() exits 2
+        try:
+            self.scenario = load_scenario(path)
+        except ScenarioError as exc:
+            raise ConfigError(str(exc)) from None
         if p["initial_pose"] and p["initial_pose"] not in self.scenario.references:
             raise ParameterError(f"parameter initial_pose = {p['initial_pose']!r} is not a "
                                  f"reference of the scenario "
                                  f"({', '.join(self.scenario.references)})")
-        self.phys = BridgePhysics(self.scenario, p["gravity_compensated_by_robot"],
-                                  p["hold_damping"], p["limit_torques"],
-                                  q0=self.scenario.references.get(p["initial_pose"]))
+        try:
+            self.phys = BridgePhysics(self.scenario, p["gravity_compensated_by_robot"],
+                                      p["hold_damping"], p["limit_torques"],
+                                      q0=self.scenario.references.get(p["initial_pose"]))
+        except SceneError as exc:
+            raise ConfigError(str(exc)) from None
         self.lock = threading.Lock()
         self.names = [f"{p['joint_prefix']}joint{i}" for i in range(1, 8)]
         self.frame_ticks = max(1, int(round(1.0 / (p["camera_rate_hz"] * self.phys.dt))))
         # -- interfaces ------------------------------------------------------------------
-        self.pub_js = self.create_publisher(JointState, "/joint_states", _reliable(100))
-        self.pub_clock = self.create_publisher(Clock, "/clock", _reliable(10))
-        self.pub_img = self.create_publisher(Image, "/camera/color/image_raw", _reliable(5))
+        self.pub_js = self.create_publisher(JointState, "/joint_states", reliable(100))
+        self.pub_clock = self.create_publisher(Clock, "/clock", reliable(10))
+        self.pub_img = self.create_publisher(Image, "/camera/color/image_raw", reliable(5))
         self.pub_info = self.create_publisher(CameraInfo, "/camera/color/camera_info",
-                                              _reliable(5))
+                                              reliable(5))
         self.pub_pose = self.create_publisher(PoseStamped, "/ground_truth/camera_pose",
-                                              _reliable(10))
+                                              reliable(10))
         self.pub_corners = self.create_publisher(PolygonStamped, "/ground_truth/tag_corners",
-                                                 _reliable(10))
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/sim/diagnostics", _reliable(5))
+                                                 reliable(10))
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/sim/diagnostics", reliable(5))
         events = SubscriptionEventCallbacks(incompatible_type=self._on_incompatible_type)
         self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command,
-                                 _reliable(10), event_callbacks=events)
+                                 reliable(10), event_callbacks=events)
         self.create_service(Trigger, "/sim/reset", self._on_reset)
         self.create_service(SetBool, "/sim/pause", self._on_pause)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -457,57 +453,9 @@ class SimBridge(Node):
                                       f"t = {self.phys.time:.3f} s: {why}")
 
 
-def _spin(executor):
-    try:
-        executor.spin()
-    except (ExternalShutdownException, KeyboardInterrupt):
-        pass
-
-
 def main(args=None):
     """Entry point: ``ros2 run clhbvs_ros sim_bridge --ros-args --params-file ...``."""
-    from clhbvs_ros.core.scenario import ScenarioError
-    from .scene import SceneError
-    argv = sys.argv if args is None else args
-    if "-h" in argv or "--help" in argv:
-        print("usage: sim_bridge [--ros-args --params-file config/sim_bridge.yaml "
-              "-p name:=value ...]\nparameters:")
-        for name, (default, desc) in PARAMETERS.items():
-            print(f"  {name} (default {default!r}): {desc}")
-        sys.exit(0)
-    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = None
-    code = 0
-
-    def _stop(signum, frame):       # SIGINT / SIGTERM: leave the loop, clean up, exit 0
-        if node is not None:
-            node.stop = True
-        rclpy.try_shutdown()
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
-    try:
-        node = SimBridge()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin = threading.Thread(target=_spin, args=(executor,), daemon=True)
-        spin.start()
-        node.run()
-    except (ScenarioError, SceneError, ParameterError) as exc:
-        print(f"sim_bridge: error: {exc}", file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        if rclpy.ok():
-            raise
-        # stopped (SIGINT/SIGTERM) in the middle of a publish: a clean exit
-    finally:
-        if node is not None:
-            node.stop = True
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.try_shutdown()
-    sys.exit(code)
+    run("sim_bridge", SimBridge, PARAMETERS, args, run_main=lambda node: node.run())
 
 
 if __name__ == "__main__":

@@ -37,12 +37,14 @@ class TorqueLimiter:
 
     def __call__(self, tau, dt=None):
         """Return (limited torque, whether anything was clamped); counts every clamp."""
-        clamped = np.clip(tau, -self.tau_max, self.tau_max)
-        hit = clamped != tau
-        self.counts.torque += hit
+        clamped = np.minimum(np.maximum(tau, -self.tau_max), self.tau_max)
         step = self.step_max if dt is None else self.dtau_max * dt
-        limited = np.clip(clamped, self.last - step, self.last + step)
+        limited = np.minimum(np.maximum(clamped, self.last - step), self.last + step)
+        hit = clamped != tau
         rate_hit = limited != clamped
-        self.counts.rate += rate_hit
+        any_hit = bool(hit.any() or rate_hit.any())
+        if any_hit:
+            self.counts.torque += hit
+            self.counts.rate += rate_hit
         self.last = limited
-        return limited, bool(hit.any() or rate_hit.any())
+        return limited, any_hit

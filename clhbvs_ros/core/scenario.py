@@ -8,10 +8,10 @@ from dataclasses import dataclass
 import os
 
 import numpy as np
-import yaml
 
 from .cl_hbvs import Gains
 from .robot_model import default_model_path
+from .yaml_io import read_yaml
 
 
 class ScenarioError(ValueError):
@@ -188,12 +188,5 @@ def parse_scenario(data, base_dir="."):
 
 def load_scenario(path):
     """Read and validate a scenario YAML file."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            data = yaml.safe_load(f)
-    except OSError as exc:
-        raise ScenarioError(f"cannot read scenario file {path!r}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"scenario file {path!r} is not valid YAML: "
-                            f"{str(exc).splitlines()[0]}") from None
+    data = read_yaml(path, "scenario", ScenarioError)
     return parse_scenario(data, os.path.dirname(os.path.abspath(path)))

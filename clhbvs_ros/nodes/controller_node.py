@@ -11,6 +11,7 @@ plus g(q) when the robot does not add it), learning frozen; every command clampe
 torque limits and rate limited; each transition logged once. See README "controller_node".
 """
 
+import math
 import os
 import time
 
@@ -26,6 +27,7 @@ from clhbvs_ros.core.joint_buffer import JointStateBuffer
 from clhbvs_ros.core.limits import DTAU_MAX, TAU_MAX, TorqueLimiter
 from clhbvs_ros.core.robot_model import CameraMount, RobotModel
 from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run, stamp_ns, Throttle
+from clhbvs_ros.paths import resolve_config
 from clhbvs_ros.vision.reference import load_reference, ReferenceError
 
 _PAPER_R = [0.738606, -0.674126, -0.003973, 0.673812, 0.738420, -0.026708,
@@ -71,13 +73,6 @@ PARAMETERS = {
 READ_ONLY = {"joint_prefix", "robot_model", "ee_frame", "flange_T_camera.R",
              "flange_T_camera.t", "gravity_compensated_by_robot", "commands_topic",
              "joint_states_topic"}
-
-
-def _resolve(path):
-    if os.path.isabs(path) or os.path.isfile(path):
-        return path
-    from clhbvs_ros.paths import config_path
-    return config_path(path)
 
 
 class ControllerNode(Node):
@@ -166,7 +161,7 @@ class ControllerNode(Node):
         self.refs = {}
         for f in p["reference_files"]:
             try:
-                ref = load_reference(_resolve(f))
+                ref = load_reference(resolve_config(f))
             except ReferenceError as exc:
                 raise ConfigError(f"parameter reference_files: {exc}") from None
             self.refs[ref.name] = ref
@@ -291,9 +286,10 @@ class ControllerNode(Node):
         if len(msg.position) != m or len(msg.velocity) != m:
             raise ValueError(f"joint state has {m} names, {len(msg.position)} positions and "
                              f"{len(msg.velocity)} velocities")
-        q = np.array([msg.position[i] for i in self.index])
-        dq = np.array([msg.velocity[i] for i in self.index])
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+        pos, vel = msg.position, msg.velocity
+        q = np.array([pos[i] for i in self.index])
+        dq = np.array([vel[i] for i in self.index])
+        if not math.isfinite(float(q @ q + dq @ dq)):
             raise ValueError(f"joint state has NaN/inf: q = {q.tolist()}, dq = {dq.tolist()}")
         return stamp_ns(msg.header.stamp) * 1e-9, q, dq
 
@@ -379,7 +375,7 @@ class ControllerNode(Node):
         if fresh:
             out = self.ctl.step(t - self.t0, dq, kin, dt)
             tau = out.tau
-            if not np.all(np.isfinite(tau)) or not np.all(np.isfinite(self.ctl.x_hat)):
+            if not math.isfinite(float(tau @ tau + self.ctl.x_hat @ self.ctl.x_hat)):
                 self.counts["nan"] += 1
                 reason = "non-finite torque or estimate"
                 tau = None
@@ -462,7 +458,7 @@ class ControllerNode(Node):
 
     def _publish(self, tau, dt):
         tau, _ = self.limiter(tau, dt)
-        if not np.all(np.isfinite(tau)):                      # cannot happen; never send NaN
+        if not math.isfinite(float(tau @ tau)):               # cannot happen; never send NaN
             tau = np.zeros(7)
         self.cmd.data = tau.tolist()
         self.pub_cmd.publish(self.cmd)

@@ -19,7 +19,6 @@ transform, no normal); a throttled warning names the reason (not for empty input
 feature_node already explained).
 """
 
-import os
 import time
 
 import numpy as np
@@ -30,6 +29,7 @@ from std_msgs.msg import String
 
 from clhbvs_ros.core import homography as hg
 from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run, Throttle
+from clhbvs_ros.paths import resolve_config
 from clhbvs_ros.vision.reference import load_reference, ReferenceError
 
 PARAMETERS = {
@@ -46,13 +46,6 @@ PARAMETERS = {
 }
 
 
-def _resolve(path):
-    if os.path.isabs(path) or os.path.isfile(path):
-        return path
-    from clhbvs_ros.paths import config_path
-    return config_path(path)
-
-
 class HomographyNode(Node):
     """Thin wrapper of :class:`~clhbvs_ros.core.homography.HomographyTracker`."""
 
@@ -67,12 +60,12 @@ class HomographyNode(Node):
         self.references = {}
         for f in files:
             try:
-                ref = load_reference(_resolve(f))
+                ref = load_reference(resolve_config(f))
             except ReferenceError as exc:
                 raise ConfigError(f"parameter reference_files: {exc}") from None
             self.references[ref.name] = ref
             self.references[f] = ref
-        first = load_reference(_resolve(files[0])).name
+        first = load_reference(resolve_config(files[0])).name
         name = p["reference"] or first
         if name not in self.references:
             raise ConfigError(f"parameter reference = {name!r} is none of "

@@ -20,6 +20,8 @@ import cv2
 import numpy as np
 import yaml
 
+from clhbvs_ros.core.yaml_io import read_yaml
+
 
 class ReferenceError(ValueError):
     """An unreadable or invalid reference pose file (the message names the field)."""
@@ -53,14 +55,7 @@ class ReferencePose:
 
 def load_reference(path):
     """Read a reference pose file; raise ReferenceError naming the problem."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            data = yaml.safe_load(f)
-    except OSError as exc:
-        raise ReferenceError(f"cannot read reference file {path!r}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise ReferenceError(f"reference file {path!r} is not valid YAML: "
-                             f"{str(exc).splitlines()[0]}") from None
+    data = read_yaml(path, "reference", ReferenceError)
     try:
         ref = next(iter(data.values()))["ros__parameters"]["reference"]
     except (AttributeError, KeyError, TypeError, StopIteration):
