@@ -40,6 +40,63 @@ def bench_render(n=60):
     return float(np.median(times) * 1e3), float(np.percentile(times, 99) * 1e3)
 
 
+def bench_detection(n=40):
+    """Time the tag detectors and measure their corner error on rendered frames."""
+    import apriltag
+    import cv2
+    from clhbvs_ros.core.geometry import project
+    from clhbvs_ros.core.scenario import load_scenario
+    from clhbvs_ros.paths import config_path
+    from .physics import BridgePhysics, CameraRenderer
+    sc = load_scenario(config_path("scenarios", "paper.yaml"))
+    phys = BridgePhysics(sc)
+    cam = CameraRenderer(phys.model, *sc.image_size)
+    rng = np.random.default_rng(0)
+    frames = []
+    for k in range(n):
+        q = list(sc.references.values())[k % 3] + rng.normal(0.0, 0.03, 7)
+        phys.data.qpos[:] = q
+        truth = project(sc.K, phys.corners_in_camera())
+        gray = cv2.cvtColor(cam.render(q), cv2.COLOR_RGB2GRAY)
+        frames.append((gray, truth))
+    cam.close()
+    det = apriltag.apriltag("tag36h11")
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
+
+    def aruco(method):
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = method
+        d = cv2.aruco.ArucoDetector(dictionary, params)
+
+        def run(gray):
+            corners, ids, _ = d.detectMarkers(gray)
+            if ids is None or len(ids) != 1:
+                return None
+            c = corners[0].reshape(4, 2)
+            return c[[1, 0, 3, 2]]                 # Q1..Q4 in cv2's order on this texture
+        return run
+
+    def apriltag_run(gray):
+        found = [d for d in det.detect(gray) if d["hamming"] == 0]
+        return np.array(found[0]["lb-rb-rt-lt"]) - 0.5 if len(found) == 1 else None
+
+    results = {}
+    for name, fn in (("apriltag-python (AprilTag 3)", apriltag_run),
+                     ("cv2.aruco SUBPIX", aruco(cv2.aruco.CORNER_REFINE_SUBPIX)),
+                     ("cv2.aruco APRILTAG", aruco(cv2.aruco.CORNER_REFINE_APRILTAG))):
+        times, errors, found = [], [], 0
+        for gray, truth in frames:
+            t0 = time.perf_counter()
+            c = fn(gray)
+            times.append(time.perf_counter() - t0)
+            if c is not None:
+                found += 1
+                errors.append(np.linalg.norm(c - truth, axis=1).mean())
+        results[name] = (float(np.median(times) * 1e3), float(np.mean(errors)) if errors else
+                         float("nan"), found)
+    return results, n
+
+
 def _bridge(mode, log):
     exe = os.environ.get("CLHBVS_SIM_BRIDGE", os.path.join(_LIB, "sim_bridge"))
     return subprocess.Popen([exe, "--ros-args", "-p", f"mode:={mode}"], stdout=log,
@@ -97,6 +154,10 @@ def main(argv=None):
     args = ap.parse_args(argv)
     p50, p99 = bench_render()
     print(f"render 640x480: p50 {p50:.1f} ms, p99 {p99:.1f} ms")
+    det, n = bench_detection()
+    for name, (ms, err, found) in det.items():
+        print(f"tag detection, {name}: {ms:.2f} ms/frame, mean corner error {err:.3f} px, "
+              f"found in {found}/{n} rendered frames")
     free = _measure("freerun", args.seconds, answer=False)
     if free is None:
         print("free-run: no joint states received")
