@@ -282,10 +282,6 @@ class OfflineSimulation:
         S["label"] = "CL-HBVS" if self.name == "cl" else "Ad-HBVS"
         return S
 
-    def robot_camera_pose(self, kin):
-        """(c_R_b, c_t_b) from the controller's model at kin."""
-        return self.mount.world_in_camera(kin.b_R_e, kin.b_t_e)
-
     def metrics(self, t, S, max_tau, max_rate, wall, sim_time):
         """Metrics of one run in the OUT.json format of the simulate CLI."""
         period = self.sc.switch_period_s
