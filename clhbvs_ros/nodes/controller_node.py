@@ -59,6 +59,8 @@ PARAMETERS = {
                       "values over this time [s] (0: the paper's step)"),
     "reference_topic": ("/clhbvs/reference", "where the active reference is announced"),
     "measurement_timeout_s": (0.2, "hold when the latest measurement is older [s]"),
+    "time_jump_s": (1.0, "a joint-state stamp this far behind the previous one restarts the "
+                    "time base (simulator reset); smaller steps back are rejected [s]"),
     "vision_delay_s": (0.0, "> 0: apply each image's measurement exactly this long after its "
                        "capture, waiting for it if needed (deterministic lockstep runs)"),
     "vision_wait_timeout_s": (1.0, "longest wall wait for a measurement (vision_delay_s > 0)"),
@@ -346,6 +348,8 @@ class ControllerNode(Node):
             self.warn("warning", str(exc)[:24], f"{exc}: holding")
             self._publish_hold(None, None)
             return
+        if self.last_t is not None and t < self.last_t - self.p["time_jump_s"]:
+            self._restart_time_base(t)
         if self.last_t is not None and t <= self.last_t:
             self.counts["bad_js"] += 1
             self.warn("warning", "old_js", f"joint state at t = {t:.4f} s is not newer than "
@@ -390,6 +394,26 @@ class ControllerNode(Node):
         self.tick_us.append((time.perf_counter() - t_start) * 1e6)
         if len(self.tick_us) > 20000:
             del self.tick_us[:10000]
+
+    def _restart_time_base(self, t):
+        """The clock jumped back (simulator reset, robot time restart): start over in time.
+
+        The learned b_x_hat and the frozen memory stay (the scene has not changed); the
+        joint-state history, pending measurements and the schedule restart from t.
+        """
+        self.log.warning(f"joint-state time jumped back from {self.last_t:.3f} s to {t:.3f} s: "
+                         f"restarting the time base and the reference schedule (b_x_hat kept)")
+        self.buffer.clear()
+        self.queue.clear()
+        self.pending.clear()
+        self._expected.clear()
+        self.deferred = None
+        self.measurement_t = None
+        self.last_learn_t = None
+        self.last_t = None
+        self.t_switch = None
+        self.t0 = None                           # a frozen memory stays frozen (29)
+        self.seq_index = -1
 
     def _take_measurements(self, t):
         """Apply the queued measurements due at t (captured at or before t - delay)."""
