@@ -396,7 +396,7 @@ class ControllerNode(Node):
             del self.tick_us[:10000]
 
     def _restart_time_base(self, t):
-        """The clock jumped back (simulator reset, robot time restart): start over in time.
+        """Start over in time: the clock jumped back (simulator reset, robot time restart).
 
         The learned b_x_hat and the frozen memory stay (the scene has not changed); the
         joint-state history, pending measurements and the schedule restart from t.
