@@ -11,6 +11,7 @@ import queue
 import threading
 import time
 
+import mujoco
 import numpy as np
 
 import rclpy
@@ -127,6 +128,7 @@ class SimBridge(Node):
         self.hold_reported = False
         self.stop = False
         self.render_queue = queue.Queue(maxsize=1)
+        self._gt_data = mujoco.MjData(self.phys.model)   # ground truth, render thread only
         self.delayed = []                         # (publish time, image, info): latency fault
         self.render_done = threading.Event()
         self.render_done.set()
@@ -323,9 +325,7 @@ class SimBridge(Node):
         cam.close()
 
     def _publish_ground_truth(self, qpos, stamp):
-        import mujoco
-        d = mujoco.MjData(self.phys.model) if not hasattr(self, "_gt_data") else self._gt_data
-        self._gt_data = d
+        d = self._gt_data
         d.qpos[:] = qpos
         b_R_c, b_t_c = self.phys.camera_pose(d)
         q = np.zeros(4)

@@ -63,12 +63,3 @@ class Proc:
                 self.p.wait(timeout=5)
         self.log.close()
         return self.p.returncode
-
-
-def spin_until(node, predicate, timeout):
-    """Spin ``node`` until predicate() is true or timeout [s]; return predicate()."""
-    import rclpy
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and not predicate():
-        rclpy.spin_once(node, timeout_sec=0.01)
-    return predicate()

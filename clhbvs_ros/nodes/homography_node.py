@@ -21,6 +21,7 @@ feature_node already explained).
 
 import time
 
+import mujoco
 import numpy as np
 from geometry_msgs.msg import Point32, PolygonStamped, TransformStamped, Vector3Stamped
 from rclpy.node import Node
@@ -158,7 +159,6 @@ class HomographyNode(Node):
 
     def publish(self, header, p, res):
         """Publish transform, points with depth ratios and normal (same stamp)."""
-        import mujoco
         q = np.zeros(4)
         mujoco.mju_mat2Quat(q, np.ascontiguousarray(res.R).ravel())
         tf = TransformStamped()
