@@ -14,7 +14,7 @@ import os
 import sys
 import time
 
-_CONTROLLERS = ("cl", "ad", "both")
+_CONTROLLERS = ("cl", "ad", "both", "2.5d", "ibvs")
 
 
 class _Progress:
@@ -52,7 +52,13 @@ def build_parser():
     ap.add_argument("--scenario", default=None,
                     help="scenario YAML (default: the package's config/scenarios/paper.yaml)")
     ap.add_argument("--controller", default="cl",
-                    help="cl (CL-HBVS), ad (Ad-HBVS, kappa = 0) or both (default cl)")
+                    help="cl (CL-HBVS), ad (Ad-HBVS, kappa = 0), both (cl and ad), or a "
+                    "kinematic baseline: 2.5d (2 1/2-D VS) or ibvs (point IBVS) (default cl)")
+    ap.add_argument("--baseline-lambda", default="1",
+                    help="gain lambda of the 2.5d / ibvs baselines [1/s] (default 1)")
+    ap.add_argument("--depth-scale", default="1",
+                    help="2.5d / ibvs: their reference depth is the true one times this "
+                    "(default 1: exact)")
     ap.add_argument("--duration", default="100", help="simulated time [s] (default 100)")
     ap.add_argument("--camera-rate", default=None,
                     help="camera rate [Hz]; 0 = every control tick (default: the scenario's)")
@@ -88,7 +94,7 @@ def main(argv=None):
     try:
         if args.controller not in _CONTROLLERS:
             raise ValueError(f"--controller: unknown controller {args.controller!r} "
-                             f"(expected cl, ad or both)")
+                             f"(expected {', '.join(_CONTROLLERS)})")
         duration = _number("--duration", args.duration, minimum=0.001)
         rate = None if args.camera_rate is None else _number("--camera-rate",
                                                              args.camera_rate, minimum=0)
@@ -96,10 +102,12 @@ def main(argv=None):
         seed = _number("--seed", args.seed, minimum=0, integer=True)
         delay = _number("--vision-delay", args.vision_delay, minimum=0)
         ramp = _number("--switch-ramp", args.switch_ramp, minimum=0)
+        lam = _number("--baseline-lambda", args.baseline_lambda, minimum=1e-6)
+        depth_scale = _number("--depth-scale", args.depth_scale, minimum=1e-6)
     except ValueError as exc:
         return _fail(str(exc))
     # Heavy imports after argument checks, so bad input answers at once.
-    from .core.offline_sim import OfflineSimulation
+    from .core.offline_sim import LABELS, OfflineSimulation
     from .core.scenario import load_scenario, ScenarioError
     from .paths import config_path
     path = args.scenario or config_path("scenarios", "paper.yaml")
@@ -112,8 +120,9 @@ def main(argv=None):
     for name in names:
         sim = OfflineSimulation(scenario, name, camera_rate_hz=rate, pixel_noise=noise,
                                 seed=seed, torque_limits=args.torque_limits,
-                                vision_delay_s=delay, switch_ramp_s=ramp)
-        progress = None if args.quiet else _Progress(f"{name.upper()}-HBVS", duration)
+                                vision_delay_s=delay, switch_ramp_s=ramp,
+                                baseline_lambda=lam, depth_scale=depth_scale)
+        progress = None if args.quiet else _Progress(LABELS[name], duration)
         res = sim.run(duration, progress=progress)
         results[name] = res.metrics
         series.append(sim.plot_series(res))
@@ -129,7 +138,9 @@ def main(argv=None):
     for name in names:
         m = results[name]
         print(f"{name}: x_err<1cm at {m['x_err_below_1cm_s']} s, <3mm at "
-              f"{m['x_err_below_3mm_s']} s, real-time factor {m['real_time_factor']:.1f}")
+              f"{m['x_err_below_3mm_s']} s, image converged at {m['converged_s']} s, "
+              f"tag always in view {m['tag_always_in_view']}, "
+              f"real-time factor {m['real_time_factor']:.1f}")
         for s in m["samples"]:
             print(f"  t={s['t']:5.1f}  z={s['z']:.5f}  z_hat={s['z_hat']:.5f}  "
                   f"u~={s['u_err']:+.3f}  v~={s['v_err']:+.3f}  alpha={s['alpha']:.5f}  "

@@ -65,7 +65,7 @@ def test_cli_bad_scenario_exits_2_with_one_line(tmp_path, path, value, needle):
 
 
 @pytest.mark.parametrize("args, needle", [
-    (["--controller", "ibvs"], "ibvs"),
+    (["--controller", "pbvs"], "pbvs"),
     (["--duration", "abc"], "--duration"),
     (["--pixel-noise", "-1"], "--pixel-noise"),
 ])

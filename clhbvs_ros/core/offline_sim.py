@@ -16,12 +16,15 @@ import mujoco
 import numpy as np
 
 from . import homography
+from .baselines import BASELINES
 from .cl_hbvs import CLHBVSController, Gains
 from .geometry import project
 from .limits import TorqueLimiter
 from .robot_model import CameraMount, RobotModel
 
 SAMPLE_TIMES = (24.0, 49.0, 74.0, 99.0)
+LABELS = {"cl": "CL-HBVS", "ad": "Ad-HBVS", "2.5d": "2.5-D VS", "ibvs": "IBVS"}
+CONTROLLERS = tuple(LABELS)
 
 
 @dataclass
@@ -54,7 +57,10 @@ class OfflineSimulation:
     Parameters
     ----------
     scenario : :class:`~clhbvs_ros.core.scenario.Scenario`.
-    controller : ``"cl"`` (CL-HBVS, the scenario's kappa) or ``"ad"`` (Ad-HBVS, kappa = 0).
+    controller : ``"cl"`` (CL-HBVS, the scenario's kappa), ``"ad"`` (Ad-HBVS, kappa = 0),
+        or a kinematic baseline of :mod:`~clhbvs_ros.core.baselines`: ``"2.5d"``
+        (2 1/2-D visual servoing) or ``"ibvs"`` (point IBVS), gain ``baseline_lambda``
+        [1/s], given the reference depth of Q times ``depth_scale`` (1: exact).
     camera_rate_hz : image rate; ``None`` uses the scenario's, ``0`` gives every tick.
     pixel_noise : standard deviation of Gaussian pixel noise [px].
     seed : noise seed.
@@ -70,9 +76,10 @@ class OfflineSimulation:
 
     def __init__(self, scenario, controller="cl", camera_rate_hz=None, pixel_noise=0.0,
                  seed=0, record_every=10, torque_limits=False, vision_delay_s=0.0,
-                 switch_ramp_s=0.0):
-        if controller not in ("cl", "ad"):
-            raise ValueError(f"unknown controller {controller!r} (expected 'cl' or 'ad')")
+                 switch_ramp_s=0.0, baseline_lambda=1.0, depth_scale=1.0):
+        if controller not in CONTROLLERS:
+            raise ValueError(f"unknown controller {controller!r} (expected one of "
+                             f"{', '.join(CONTROLLERS)})")
         self.sc = scenario
         self.name = controller
         g = scenario.gains
@@ -97,8 +104,15 @@ class OfflineSimulation:
         self.flange_id = self.mj_model.body(scenario.ee_frame).id
         self.robot = RobotModel(scenario.model_path, scenario.ee_frame)
         self.mount = CameraMount(scenario.e_R_c, scenario.e_t_c)
-        self.controller = CLHBVSController(scenario.K, self.mount, self.gains,
-                                           scenario.x_hat0, gravity_in_command=True)
+        self.kinematic = controller in BASELINES
+        self.depth_scale = float(depth_scale)
+        if self.kinematic:
+            self.controller = BASELINES[controller](
+                scenario.K, self.mount, scenario.feature_index,
+                baseline_lambda, joint_inertia=np.diag(self.robot.mass_matrix(scenario.q0)))
+        else:
+            self.controller = CLHBVSController(scenario.K, self.mount, self.gains,
+                                               scenario.x_hat0, gravity_in_command=True)
         self.references = {n: self.teach(n, q) for n, q in scenario.references.items()}
 
     # -- ground truth ---------------------------------------------------------------
@@ -172,7 +186,10 @@ class OfflineSimulation:
             t = k * self.dt
             if k % seg_ticks == 0 and k // seg_ticks < len(sc.sequence):
                 ref = self.references[sc.sequence[k // seg_ticks]]
-                ctl.set_reference(ref.p_r[fi])
+                if self.kinematic:
+                    ctl.set_reference(ref.p_r, self.depth_scale * ref.z_r, ref.n_r)
+                else:
+                    ctl.set_reference(ref.p_r[fi])
                 tracker = homography.HomographyTracker(K, ref.p_r)
                 seg = k // seg_ticks
             q = d.qpos.copy()
@@ -196,21 +213,24 @@ class OfflineSimulation:
                     failures += 1       # keep the last good measurement (zero-order hold)
                 else:
                     p_q = np.array([p_all[fi, 0], p_all[fi, 1], 1.0])
-                    due.append((k + delay_ticks, p_q, hres.R, float(hres.alpha[fi]), in_view,
-                                t, kin))
+                    alpha = hres.alpha if self.kinematic else float(hres.alpha[fi])
+                    due.append((k + delay_ticks, p_all if self.kinematic else p_q, hres.R,
+                                alpha, in_view, t, kin))
             if self.switch_ramp_s > 0 and k >= seg_ticks:
                 ctl.gain_scale = min(1.0, (k % seg_ticks) * self.dt / self.switch_ramp_s) \
                     if k < len(sc.sequence) * seg_ticks else 1.0
             while due and due[0][0] <= k:            # measurements reach the controller
-                _, p_q, R_m, a_m, iv, t_img, kin_img = due.pop(0)
-                held = (p_q, R_m, a_m, iv)
-                ctl.set_measurement(p_q, R_m, a_m)
-                ctl.add_learning_sample(t_img, p_q, kin_img, frame_weight)
+                _, p_m, R_m, a_m, iv, t_img, kin_img = due.pop(0)
+                held = (p_m, R_m, np.ravel(a_m)[fi if self.kinematic else 0], iv)
+                ctl.set_measurement(p_m, R_m, a_m)
+                if not self.kinematic:
+                    ctl.add_learning_sample(t_img, p_m, kin_img, frame_weight)
             if held is None:                         # no measurement yet: damping only
                 tau = kin.g - self.gains.K_d * dq
                 out = None
             else:
-                out = ctl.step(t, dq, kin, self.dt)
+                out = ctl.step(t, dq, kin, self.dt, q) if self.kinematic else \
+                    ctl.step(t, dq, kin, self.dt)
                 tau = out.tau
             if self.limiter is not None:
                 tau, _ = self.limiter(tau - kin.g)   # limits apply without gravity (franka)
@@ -229,7 +249,8 @@ class OfflineSimulation:
                 if held is not None:
                     S["alpha"][i], S["in_view"][i] = held[2], held[3]
                 S["z_r"][i] = ref.z_r
-                S["lambda_min"][i] = ctl.memory.lambda_min
+                if not self.kinematic:
+                    S["lambda_min"][i] = ctl.memory.lambda_min
                 S["segment"][i] = seg
             if progress is not None and k >= next_progress:
                 progress(t)
@@ -279,7 +300,7 @@ class OfflineSimulation:
         S["t"] = result.t
         S["u"] = S["u_err"] + S["u_r"]
         S["v"] = S["v_err"] + S["v_r"]
-        S["label"] = "CL-HBVS" if self.name == "cl" else "Ad-HBVS"
+        S["label"] = LABELS[self.name]
         return S
 
     def metrics(self, t, S, max_tau, max_rate, wall, sim_time):
@@ -288,14 +309,26 @@ class OfflineSimulation:
         first_seg = t < period
         x_err = S["x_err"]
 
-        def below(th):
-            idx = np.where(first_seg & (x_err >= th))[0]
+        def below(th, err=x_err, seg=first_seg, t0=0.0):
+            idx = np.where(seg & ~(err < th))[0]
             if idx.size == 0:
                 return 0.0
             last = idx[-1]
-            if last + 1 >= t.size or not first_seg[last + 1]:
+            if last + 1 >= t.size or not seg[last + 1]:
                 return None
-            return float(t[last + 1])
+            return float(t[last + 1] - t0)
+
+        # image converged: |u~|, |v~| < 1 px, |ln alpha| < 0.01, ||e_omega|| < 0.01 rad
+        img_err = np.maximum.reduce([np.abs(S["u_err"]), np.abs(S["v_err"]),
+                                     100.0 * np.abs(np.log(S["alpha"])), 100.0 * S["rot_err"]])
+        segments = []
+        for j in np.unique(S["segment"]):
+            in_seg = S["segment"] == j
+            t0 = float(t[in_seg][0])
+            iv = S["in_view"][in_seg]
+            segments.append({"segment": int(j), "reference": self.sc.sequence[j], "t0": t0,
+                             "converged_s": below(1.0, img_err, in_seg, t0),
+                             "tag_always_in_view": bool(np.all(iv[np.isfinite(iv)] > 0))})
 
         samples = []
         for ts in SAMPLE_TIMES:
@@ -320,6 +353,7 @@ class OfflineSimulation:
         return {"controller": self.name, "kappa": self.gains.kappa,
                 "camera_rate_hz": self.camera_rate_hz, "pixel_noise_px": self.pixel_noise,
                 "x_err_below_1cm_s": below(0.01), "x_err_below_3mm_s": below(0.003),
+                "converged_s": below(1.0, img_err), "segments": segments,
                 "samples": samples, "lyapunov_max_rel_increase": float(rel),
                 "max_abs_tau": [float(v) for v in max_tau],
                 "max_abs_tau_rate": [float(v) for v in max_rate],
