@@ -40,9 +40,14 @@ def bench_render(n=60):
     return float(np.median(times) * 1e3), float(np.percentile(times, 99) * 1e3)
 
 
-def bench_detection(n=40):
-    """Time the tag detectors and measure their corner error on rendered frames."""
-    import apriltag
+def render_frames(n=40, seed=0):
+    """Rendered frames near the three reference poses, with their ground truth.
+
+    Returns a list of dicts: ``gray`` (H, W) uint8, ``truth`` (4, 2) true pixels of
+    Q1..Q4, ``c_R_b`` (3, 3) true camera orientation, ``z`` (4,) true corner depths [m],
+    ``reference`` (1..3) the pose the frame is near (joint offsets of 0.03 rad std), and
+    ``ref_c_R_b``, ``ref_z`` the same truth at that reference pose.
+    """
     import cv2
     from clhbvs_ros.core.geometry import project
     from clhbvs_ros.core.scenario import load_scenario
@@ -51,15 +56,37 @@ def bench_detection(n=40):
     sc = load_scenario(config_path("scenarios", "paper.yaml"))
     phys = BridgePhysics(sc)
     cam = CameraRenderer(phys.model, *sc.image_size)
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)
+    refs = [sc.references[f"pose{k}"] for k in (1, 2, 3)]
+
+    def truth_at(q):
+        phys.data.qpos[:] = q
+        c_x = phys.corners_in_camera()
+        return project(sc.K, c_x), phys.camera_pose()[0].T.copy(), c_x[:, 2].copy()
+
+    ref_truth = [truth_at(q) for q in refs]
     frames = []
     for k in range(n):
-        q = list(sc.references.values())[k % 3] + rng.normal(0.0, 0.03, 7)
-        phys.data.qpos[:] = q
-        truth = project(sc.K, phys.corners_in_camera())
+        q = refs[k % 3] + rng.normal(0.0, 0.03, 7)
+        truth, c_R_b, z = truth_at(q)
         gray = cv2.cvtColor(cam.render(q), cv2.COLOR_RGB2GRAY)
-        frames.append((gray, truth))
+        frames.append({"gray": gray, "truth": truth, "c_R_b": c_R_b, "z": z,
+                       "reference": k % 3 + 1, "ref_c_R_b": ref_truth[k % 3][1],
+                       "ref_z": ref_truth[k % 3][2]})
     cam.close()
+    return frames
+
+
+def bench_detection(n=40, frames=None):
+    """Time the tag detectors and measure their corner error on rendered frames.
+
+    Returns ``({name: (ms p50, mean corner error px, frames found, ms p99)}, n)``.
+    """
+    import apriltag
+    import cv2
+    if frames is None:
+        frames = render_frames(n)
+    n = len(frames)
     det = apriltag.apriltag("tag36h11")
     dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
 
@@ -85,7 +112,8 @@ def bench_detection(n=40):
                      ("cv2.aruco SUBPIX", aruco(cv2.aruco.CORNER_REFINE_SUBPIX)),
                      ("cv2.aruco APRILTAG", aruco(cv2.aruco.CORNER_REFINE_APRILTAG))):
         times, errors, found = [], [], 0
-        for gray, truth in frames:
+        for f in frames:
+            gray, truth = f["gray"], f["truth"]
             t0 = time.perf_counter()
             c = fn(gray)
             times.append(time.perf_counter() - t0)
@@ -93,7 +121,7 @@ def bench_detection(n=40):
                 found += 1
                 errors.append(np.linalg.norm(c - truth, axis=1).mean())
         results[name] = (float(np.median(times) * 1e3), float(np.mean(errors)) if errors else
-                         float("nan"), found)
+                         float("nan"), found, float(np.percentile(times, 99) * 1e3))
     return results, n
 
 
@@ -155,7 +183,7 @@ def main(argv=None):
     p50, p99 = bench_render()
     print(f"render 640x480: p50 {p50:.1f} ms, p99 {p99:.1f} ms")
     det, n = bench_detection()
-    for name, (ms, err, found) in det.items():
+    for name, (ms, err, found, _) in det.items():
         print(f"tag detection, {name}: {ms:.2f} ms/frame, mean corner error {err:.3f} px, "
               f"found in {found}/{n} rendered frames")
     free = _measure("freerun", args.seconds, answer=False)

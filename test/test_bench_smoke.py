@@ -14,3 +14,25 @@ def test_bench_core_quick_prints_every_figure():
     assert r.returncode == 0, r.stderr
     for needle in ("control tick", "homography 4 points", "real-time factor"):
         assert needle in r.stdout
+
+
+def test_bench_script_smoke_writes_the_report(tmp_path):
+    """scripts/bench.sh --smoke measures every section and writes REPORT.md with goals."""
+    import json
+    out = tmp_path / "bench"
+    r = subprocess.run(["bash", os.path.join(ROOT, "scripts", "bench.sh"), "--smoke",
+                        "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
+                       timeout=400)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    report = (out / "REPORT.md").read_text()
+    data = json.loads((out / "report.json").read_text())
+    assert data["smoke"] and not data["errors"]
+    sections = {row["section"] for row in data["rows"]}
+    assert sections == {"core", "vision", "ROS", "simulation", "closed loop"}
+    for row in data["rows"]:
+        assert row["goal"], f"figure without a goal: {row['figure']}"
+        assert row["met"] in (True, False), row
+    assert "ViSP" in report                      # measured, or skipped with the note
+    runs = data["extra"]["closed_loop"]["runs"]
+    assert [r["controller"] for r in runs][:4] == ["CL-HBVS", "Ad-HBVS", "2.5-D VS", "IBVS"]
+    assert (out / "closed_loop.png").stat().st_size > 10000
