@@ -160,7 +160,7 @@ def _angle(R):
     return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
 
 
-# -- vision ---------------------------------------------------------------------------------
+# -- vision -------------------------------------------------------------------------------
 def section_vision(rep, sc, smoke, frames, visp):
     """Detectors on rendered frames, R_tilde / alpha accuracy, latency across processes."""
     from sim_bridge.bench import bench_detection
@@ -224,7 +224,7 @@ def rotation_accuracy(sc, frames):
     return np.array(rot), np.array(alpha)
 
 
-# -- ROS ------------------------------------------------------------------------------------
+# -- ROS ----------------------------------------------------------------------------------
 def section_ros(rep, smoke):
     """controller_node at 1 kHz against the bare rclpy echo node."""
     from .bench_ros import _ECHO, _LIB, _config, round_trip
@@ -247,7 +247,7 @@ def section_ros(rep, smoke):
             "p99 <= 500 us (half the 1 kHz period)", "", _pct(ticks, 99) <= 500.0)
 
 
-# -- simulation -------------------------------------------------------------------------------
+# -- simulation ---------------------------------------------------------------------------
 def section_sim(rep, smoke):
     """Render time, free-run real-time factor, lockstep rate of the bridge."""
     from sim_bridge.bench import _measure, bench_render
@@ -270,13 +270,13 @@ def section_sim(rep, smoke):
             lock["steps_per_s"] >= 1000.0)
 
 
-# -- closed loop ---------------------------------------------------------------------------------
+# -- closed loop --------------------------------------------------------------------------
 CLOSED_LOOP = (("cl", 1.0), ("ad", 1.0), ("2.5d", 1.0), ("ibvs", 1.0), ("2.5d", 0.5),
                ("ibvs", 0.5))
 
 
 def section_closed_loop(rep, sc, smoke, out_dir):
-    """The four controllers on the paper's schedule in the offline harness, one figure."""
+    """Run the four controllers on the paper's schedule (offline harness); plot them."""
     from .core.offline_sim import LABELS, OfflineSimulation
     duration = 3.0 if smoke else 100.0
     runs = []
@@ -339,7 +339,7 @@ def _plot_closed_loop(runs, path, sc):
     plt.close(fig)
 
 
-# -- ViSP -------------------------------------------------------------------------------------------
+# -- ViSP ---------------------------------------------------------------------------------
 def run_visp(exe, frames, sc, n_sets):
     """Write the frames and point sets for the ViSP harness, run it, parse its figures."""
     import cv2
@@ -370,7 +370,7 @@ def run_visp(exe, frames, sc, n_sets):
     return out
 
 
-# -- Markdown ----------------------------------------------------------------------------------------
+# -- Markdown -----------------------------------------------------------------------------
 def write_report(rep, info, out_dir, smoke, wall):
     """Write REPORT.md and report.json."""
     os.makedirs(out_dir, exist_ok=True)

@@ -41,7 +41,7 @@ def bench_render(n=60):
 
 
 def render_frames(n=40, seed=0):
-    """Rendered frames near the three reference poses, with their ground truth.
+    """Render frames near the three reference poses, with their ground truth.
 
     Returns a list of dicts: ``gray`` (H, W) uint8, ``truth`` (4, 2) true pixels of
     Q1..Q4, ``c_R_b`` (3, 3) true camera orientation, ``z`` (4,) true corner depths [m],
