@@ -318,7 +318,7 @@ def _plot_closed_loop(runs, path, sc):
     fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
     for label, name, _, res in runs:
         t, S = res.t, res.series
-        style = "-" if name in ("cl", "ad") else "--"
+        style = {"cl": "-", "ad": "-", "2.5d": "--", "ibvs": ":"}[name]
         ax[0].semilogy(t, np.hypot(S["u_err"], S["v_err"]) + 1e-6, style, label=label, lw=1)
         ax[1].semilogy(t, S["rot_err"] + 1e-9, style, label=label, lw=1)
         if name in ("cl", "ad"):

@@ -45,7 +45,8 @@ def render_frames(n=40, seed=0):
 
     Returns a list of dicts: ``gray`` (H, W) uint8, ``truth`` (4, 2) true pixels of
     Q1..Q4, ``c_R_b`` (3, 3) true camera orientation, ``z`` (4,) true corner depths [m],
-    ``reference`` (1..3) the pose the frame is near (joint offsets of 0.03 rad std), and
+    ``reference`` (1..3) the pose the frame is near (joint offsets of 0.03 rad std, drawn
+    again until the tag is 5 px inside the image), and
     ``ref_c_R_b``, ``ref_z`` the same truth at that reference pose.
     """
     import cv2
@@ -67,7 +68,11 @@ def render_frames(n=40, seed=0):
     ref_truth = [truth_at(q) for q in refs]
     frames = []
     for k in range(n):
-        q = refs[k % 3] + rng.normal(0.0, 0.03, 7)
+        while True:                       # the whole tag in view, 5 px from the border
+            q = refs[k % 3] + rng.normal(0.0, 0.03, 7)
+            phys.data.qpos[:] = q
+            if phys.corners_in_view(margin_px=5.0):
+                break
         truth, c_R_b, z = truth_at(q)
         gray = cv2.cvtColor(cam.render(q), cv2.COLOR_RGB2GRAY)
         frames.append({"gray": gray, "truth": truth, "c_R_b": c_R_b, "z": z,
