@@ -44,7 +44,7 @@ start_node "$OUT/logs/homography_node.log" homography_node --ros-args --params-f
 start_node "$OUT/logs/controller_node.log" controller_node --ros-args --params-file "$CFG/controller.yaml" \
   -p "kappa:=$KAPPA" -p "vision_delay_s:=$DELAY" -p switch_ramp_s:=0.5
 start_node "$OUT/logs/sim_bridge.log" sim_bridge --ros-args --params-file "$CFG/sim_bridge.yaml" \
-  -p "mode:=$MODE" -p wait_for_subscribers:=2 \
+  -p "mode:=$MODE" -p wait_for_subscribers:=2 -p wait_in_realtime:=true \
   -p "wait_for_publishers:=['/homography/points','/features/corners','/clhbvs/scalars']"
 STOP=$(python -c "print(float('$DURATION'))")
 if ! "$CLHBVS_LIB/recorder" --ros-args -p "output:=$OUT/bag" -p "topics:=$TOPICS" \

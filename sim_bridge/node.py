@@ -51,6 +51,9 @@ PARAMETERS = {
     "wait_for_publishers": ([""], "lockstep: also wait for a publisher on each of these topics "
                             "(e.g. /homography/points: the vision pipeline is up) and, then, "
                             "for a subscriber of the images"),
+    "wait_in_realtime": (False, "realtime: also wait as in lockstep (wait_for_subscribers, "
+                         "wait_for_publishers) before the clock starts, so that no node is "
+                         "still starting up or discovering peers at t = 0"),
     "hold_damping": ([10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0], "hold damping [N m s/rad]"),
     "fault_start_s": (-1.0, "fault injection window start [s sim time] (< 0: no faults)"),
     "fault_duration_s": (0.0, "fault injection window length [s]"),
@@ -354,8 +357,9 @@ class SimBridge(Node):
         log = self.get_logger()
         wall0 = time.monotonic()
         sim0 = self.phys.time
-        if lockstep:
+        if lockstep or (self.p["mode"] == "realtime" and self.p["wait_in_realtime"]):
             self._wait_for_partner()
+            wall0 = time.monotonic()
         try:
             while rclpy.ok() and not self.stop:
                 if self.reset_requested:
@@ -409,7 +413,10 @@ class SimBridge(Node):
             render_thread.join(timeout=2.0)
 
     def _wait_for_partner(self):
-        """Lockstep: start once a controller listens to joint states and commands."""
+        """Start once a controller listens to joint states and commands.
+
+        Used in lockstep, and in realtime with wait_in_realtime.
+        """
         said = False
         while rclpy.ok() and not self.stop:
             topics = [t for t in self.p["wait_for_publishers"] if t]

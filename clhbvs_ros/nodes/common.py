@@ -126,7 +126,7 @@ def run(prog, factory, parameters, args=None, run_main=None):
         node = factory()
         node.stop_requested = False
         holder["node"] = node
-        executor = SingleThreadedExecutor()
+        executor = make_executor(getattr(node, "executor_kind", "single_threaded"))
         executor.add_node(node)
         if run_main is None:
             _spin(executor)
@@ -152,6 +152,19 @@ def run(prog, factory, parameters, args=None, run_main=None):
             node.destroy_node()
         rclpy.try_shutdown()
     sys.exit(code)
+
+
+def make_executor(kind="single_threaded"):
+    """Return the executor ``kind``: ``events`` (rclpy's EventsExecutor) or ``single_threaded``.
+
+    The EventsExecutor dispatches callbacks from C++ (measured here: a bare 1 kHz echo
+    node's round trip p50 0.38 ms vs 0.47-0.54 ms with the SingleThreadedExecutor). It
+    is spun with spin_once(timeout) like the other: its spin() without a timeout hangs.
+    """
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    return SingleThreadedExecutor()
 
 
 def _spin(executor):

@@ -71,6 +71,8 @@ PARAMETERS = {
     "commands_topic": ("/effort_controller/commands", "output torques"),
     "joint_states_topic": ("/joint_states", "input joint states"),
     "base_frame": ("panda_link0", "frame id of x_hat"),
+    "executor": ("events", "rclpy executor: events (rclpy.experimental.EventsExecutor, "
+                 "lower latency at 1 kHz) or single_threaded"),
 }
 READ_ONLY = {"joint_prefix", "robot_model", "ee_frame", "flange_T_camera.R",
              "flange_T_camera.t", "gravity_compensated_by_robot", "commands_topic",
@@ -156,6 +158,10 @@ class ControllerNode(Node):
         for name in ("measurement_timeout_s", "vision_wait_timeout_s"):
             if not p[name] > 0:
                 raise ConfigError(f"parameter {name} = {p[name]}: must be > 0")
+        if p["executor"] not in ("events", "single_threaded"):
+            raise ConfigError(f"parameter executor = {p['executor']!r}: must be 'events' or "
+                              f"'single_threaded'")
+        self.executor_kind = p["executor"]
         if p["vision_delay_s"] < 0 or p["diagnostics_every"] < 1 or p["switch_ramp_s"] < 0:
             raise ConfigError("parameters vision_delay_s and switch_ramp_s must be >= 0, "
                               "diagnostics_every >= 1")
@@ -389,9 +395,10 @@ class ControllerNode(Node):
         else:
             self._set_hold(None)
             self._publish(tau, dt)
-            if self.ticks % self.p["diagnostics_every"] == 0:
-                self._diagnostics(msg.header.stamp, out, kin, t_start)
+        # time from the joint state's callback to the command's publication [us]
         self.tick_us.append((time.perf_counter() - t_start) * 1e6)
+        if tau is not None and self.ticks % self.p["diagnostics_every"] == 0:
+            self._diagnostics(msg.header.stamp, out, kin)
         if len(self.tick_us) > 20000:
             del self.tick_us[:10000]
 
@@ -488,7 +495,7 @@ class ControllerNode(Node):
         self.pub_cmd.publish(self.cmd)
         self.ticks += 1
 
-    def _diagnostics(self, stamp, out, kin, t_start):
+    def _diagnostics(self, stamp, out, kin):
         from geometry_msgs.msg import Vector3
         ev = Vector3Stamped()
         ev.header.stamp = stamp
@@ -510,7 +517,7 @@ class ControllerNode(Node):
         mem = self.ctl.memory
         vals = {"alpha": self.ctl.alpha, "z_hat": self.ctl.depth_estimate(kin),
                 "lambda_min": mem.lambda_min, "ie_reached": float(mem.lambda_min >= mem.rho),
-                "psi_frozen": float(mem.frozen), "tick_us": (time.perf_counter() - t_start) * 1e6,
+                "psi_frozen": float(mem.frozen), "tick_us": self.tick_us[-1],
                 "torque_clamps": float(c.torque.sum()), "rate_clamps": float(c.rate.sum()),
                 "holds": float(self.counts["hold"]), "rot_err": float(np.linalg.norm(out.e_omega)),
                 "measurement_age_s": float(self.last_t - self.measurement_t)}
