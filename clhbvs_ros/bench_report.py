@@ -227,12 +227,13 @@ def rotation_accuracy(sc, frames):
 # -- ROS ----------------------------------------------------------------------------------
 def section_ros(rep, smoke):
     """controller_node at 1 kHz against the bare rclpy echo node."""
-    from .bench_ros import _ECHO, _LIB, _config, round_trip
+    from .bench_ros import _ECHO, _ECHO_EVENTS, _LIB, _config, round_trip
     seconds = 2.0 if smoke else 60.0
     ctl = [os.path.join(_LIB, "controller_node"), "--ros-args", "--params-file",
            _config("controller.yaml"), "-p", "switch_period_s:=0.0"]
     lat, missed, ticks = round_trip(ctl, seconds)
     peer, peer_missed, _ = round_trip([sys.executable, "-c", _ECHO], seconds)
+    ev, ev_missed, _ = round_trip([sys.executable, "-c", _ECHO_EVENTS], seconds)
     over1, over2 = 100 * np.mean(lat > 1), 100 * np.mean(lat > 2)
     rep.add("ROS", f"controller_node joint_state -> command at 1 kHz, {seconds:.0f} s",
             f"p50 {_pct(lat, 50):.3f} ms, p99 {_pct(lat, 99):.3f} ms; > 1 ms {over1:.2f} %, "
@@ -240,9 +241,12 @@ def section_ros(rep, smoke):
             "p50 <= 0.35 ms, p99 <= 1 ms, none > 2 ms",
             f"bare rclpy echo node: p50 {_pct(peer, 50):.3f} ms, p99 {_pct(peer, 99):.3f} "
             f"ms, unanswered {peer_missed} (controller/peer p50 "
-            f"{_pct(lat, 50) / _pct(peer, 50):.2f}x)",
+            f"{_pct(lat, 50) / _pct(peer, 50):.2f}x); the same echo with the EventsExecutor "
+            f"(the controller's): p50 {_pct(ev, 50):.3f} ms, p99 {_pct(ev, 99):.3f} ms, "
+            f"unanswered {ev_missed}",
             bool(_pct(lat, 50) <= 0.35 and _pct(lat, 99) <= 1.0 and over2 == 0.0))
-    rep.add("ROS", "controller_node compute per tick (every 10th tick, /clhbvs/scalars)",
+    rep.add("ROS", "controller_node joint-state callback to command publication (every "
+            "10th tick, /clhbvs/scalars)",
             f"p50 {_pct(ticks, 50):.0f} us, p99 {_pct(ticks, 99):.0f} us",
             "p99 <= 500 us (half the 1 kHz period)", "", _pct(ticks, 99) <= 500.0)
 

@@ -38,6 +38,12 @@ while rclpy.ok():
     rclpy.spin_once(n, timeout_sec=0.1)
 """
 
+#: The same echo spun by rclpy's EventsExecutor (the controller's default executor).
+_ECHO_EVENTS = _ECHO.replace(
+    "signal.signal(", "from rclpy.experimental import EventsExecutor\n"
+    "ex = EventsExecutor()\nex.add_node(n)\nsignal.signal(").replace(
+    "rclpy.spin_once(n, timeout_sec=0.1)", "ex.spin_once(timeout_sec=0.1)")
+
 
 def _config(name):
     from clhbvs_ros.paths import config_path

@@ -24,7 +24,7 @@ controller_node:
     switch_ramp_s: 0.0                   # demo uses 0.5: keeps the tag in view after switches
     reference_topic: /clhbvs/reference
     measurement_timeout_s: 0.2
-    vision_delay_s: 0.0                  # demo (lockstep) uses 0.034: deterministic runs
+    vision_delay_s: 0.0                  # demo (lockstep) uses 0.01: deterministic runs
     vision_wait_timeout_s: 1.0
     tau_max: [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]
     dtau_max: [1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0]
@@ -33,3 +33,4 @@ controller_node:
     commands_topic: /effort_controller/commands
     joint_states_topic: /joint_states
     base_frame: panda_link0
+    executor: events                     # rclpy EventsExecutor; or single_threaded

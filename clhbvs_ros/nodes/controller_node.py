@@ -76,7 +76,7 @@ PARAMETERS = {
 }
 READ_ONLY = {"joint_prefix", "robot_model", "ee_frame", "flange_T_camera.R",
              "flange_T_camera.t", "gravity_compensated_by_robot", "commands_topic",
-             "joint_states_topic"}
+             "joint_states_topic", "executor"}
 
 
 class ControllerNode(Node):
