@@ -6,6 +6,7 @@ homography_node:
     reference: pose1
     reference_topic: /clhbvs/reference
     max_reprojection_px: 2.0
+    refine_with_known_normal: true       # R_tilde with the reference's normal held fixed
     features_topic: /features/corners
     camera_info_topic: /camera/color/camera_info
     camera_frame: camera_color_optical_frame

@@ -233,7 +233,8 @@ def test_persistence_saves_and_restores_the_estimate(ros_node, tmp_path):
 def test_invalid_parameters_are_rejected_at_start(tmp_path):
     for arg, needle in (("kappa:=-1.0", "kappa must be >= 0"),
                         ("K_p:=[1.0, 2.0]", "parameter K_p"),
-                        ("reference_sequence:=['pose9']", "pose9")):
+                        ("reference_sequence:=['pose9']", "pose9"),
+                        ("executor:=fast", "parameter executor = 'fast'")):
         ctl = Proc("controller_node", "--params-file", os.path.join(CONFIG, "controller.yaml"),
                    "-p", arg, log_path=tmp_path / "c.log")
         ctl.p.wait(timeout=30)

@@ -150,6 +150,55 @@ def test_error_growth_with_pixel_noise(capsys):
     assert meds[2] < 0.1                    # 12 cm tag at 0.3-0.7 m, 1 px: ~0.05 rad
 
 
+def test_known_normal_refinement_is_exact_without_noise():
+    """With exact pixels, refining with the true normal keeps the exact solution."""
+    rng = np.random.default_rng(21)
+    for _ in range(100):
+        s = scene(rng, 1.0, max_tilt_deg=50.0)
+        res = hg.compute(s["p"], s["p_r"], K, R_prior=s["R"], n_known=s["n"])
+        assert np.abs(res.R - s["R"]).max() <= 1e-9
+        assert np.abs(res.t_d - s["t_d"]).max() <= 1e-8
+        assert np.abs(res.alpha - s["alpha"]).max() <= 1e-9
+        assert np.array_equal(res.n_r, s["n"])
+        assert res.reprojection_rms_px < 1e-8
+
+
+def test_known_normal_refinement_matches_opencv_pnp_and_reduces_error(capsys):
+    """Known n_r: the fit equals OpenCV's PnP on the plane's points, and beats the plain
+    decomposition under noise (median rotation error over 300 scenes, 0.1 px)."""
+    rng = np.random.default_rng(22)
+    Kinv = np.linalg.inv(K)
+    plain, known = [], []
+    for _ in range(300):
+        s = scene(rng, 1.0)
+        p = s["p"] + rng.normal(0.0, 0.1, s["p"].shape)
+        p_r = s["p_r"] + rng.normal(0.0, 0.1, s["p_r"].shape)
+        res0 = hg.compute(p, p_r, K, n_prior=s["n"])
+        res = hg.compute(p, p_r, K, n_prior=s["n"], n_known=s["n"])
+        plain.append(np.linalg.norm(rotation_error(res0.R @ s["R"].T)))
+        known.append(np.linalg.norm(rotation_error(res.R @ s["R"].T)))
+        if len(known) <= 20:     # peer: cv2.solvePnP (LM) on X_i = x_ri / (n^T x_ri)
+            x_r = np.column_stack([p_r, np.ones(len(p_r))]) @ Kinv.T
+            X = x_r / (x_r @ s["n"])[:, None]
+            rvec0, _ = cv2.Rodrigues(res.R)
+            ok, rvec, tvec = cv2.solvePnP(X, p.reshape(-1, 1, 2), K, None, rvec0.copy(),
+                                          res.t_d.reshape(3, 1).copy(), True,
+                                          cv2.SOLVEPNP_ITERATIVE)
+            R_cv, _ = cv2.Rodrigues(rvec)
+            assert ok and np.abs(R_cv - res.R).max() < 1e-6
+            assert np.abs(tvec.ravel() - res.t_d).max() < 1e-6
+    with capsys.disabled():
+        print(f"\n0.1 px noise, median rotation error: decomposition {np.median(plain):.2e} "
+              f"rad, known normal {np.median(known):.2e} rad")
+    assert np.median(known) < 0.8 * np.median(plain)
+
+
+def test_known_normal_pointing_away_is_rejected():
+    s = scene(np.random.default_rng(23), 1.0)
+    with pytest.raises(hg.HomographyError, match="known plane normal|not in front"):
+        hg.compute(s["p"], s["p_r"], K, R_prior=s["R"], n_known=-s["n"])
+
+
 @pytest.mark.parametrize("p, p_r, msg", [
     (np.zeros((3, 2)), np.zeros((3, 2)), "at least 4 points"),
     (np.array([[0, 0], [1, 1], [2, 2], [5, 0.0]]), np.array([[0, 0], [1, 0], [0, 1], [1, 1.0]]),

@@ -81,14 +81,14 @@ def test_vision_pipeline_matches_ground_truth_over_a_trajectory(ros_node, tmp_pa
               f"median {np.median(rot):.2e}, max {max(rot):.2e} rad; alpha_1 error median "
               f"{np.median(alpha):.2e}, max {max(alpha):.2e}")
         assert max(span) > 0.1                     # the camera really moved
-        # Measured limit of 4 AprilTag corners (0.017 px mean corner error) on this tag and
-        # distance: ~1e-3 rad median, up to ~4e-3 rad for R_tilde (see README).
-        assert np.median(rot) <= 2e-3
-        assert max(rot) <= 6e-3
-        # alpha_1: within 1e-3 on almost every frame (measured max 0.85e-3 and 1.13e-3 in
-        # two runs over different frame sets)
-        assert np.median(alpha) <= 5e-4
-        assert max(alpha) <= 2e-3
+        # With the reference's normal held fixed (refine_with_known_normal, the default),
+        # measured: R_tilde median 5.3e-4, max 2.2e-3 rad; alpha_1 max 5.2e-4 (decomposition
+        # alone: 9.5e-4 / 4.1e-3 rad and 1.13e-3). 4 corners of a 12 cm tag with 0.02 px
+        # corner error do not reach 1e-3 rad on every frame (see README).
+        assert np.median(rot) <= 1e-3
+        assert max(rot) <= 3.5e-3
+        assert np.median(alpha) <= 3e-4
+        assert max(alpha) <= 1e-3                  # the goal
     finally:
         for p in procs:
             assert p.stop() == 0, p.output()[-2000:]

@@ -40,6 +40,9 @@ PARAMETERS = {
     "reference_topic": ("/clhbvs/reference", "std_msgs/String naming the reference to use"),
     "max_reprojection_px": (2.0, "reject frames whose RMS reprojection error through G "
                             "exceeds this [px]"),
+    "refine_with_known_normal": (True, "with the reference file's plane normal, refine "
+                                 "(R_tilde, t/d_r) with the normal held fixed (6 unknowns, "
+                                 "not the homography's 8; about 2x smaller R_tilde error)"),
     "features_topic": ("/features/corners", "input corners (PolygonStamped, pixels)"),
     "camera_info_topic": ("/camera/color/camera_info", "input camera info (K)"),
     "camera_frame": ("camera_color_optical_frame", "frame id of the current camera"),
@@ -134,7 +137,9 @@ class HomographyNode(Node):
                 self.tracker = hg.HomographyTracker(self.K, self.active.pixels,
                                                     n_r=self.active.normal,
                                                     max_reprojection_px=self.p[
-                                                        "max_reprojection_px"])
+                                                        "max_reprojection_px"],
+                                                    refine_with_known_normal=self.p[
+                                                        "refine_with_known_normal"])
             res = self.tracker.update(p)
         except hg.HomographyError as exc:
             self.warn("warning", str(exc)[:40], f"frame at t = {t:.3f} s: {exc}")
