@@ -183,11 +183,15 @@ def section_vision(rep, sc, smoke, frames, visp):
     rep.add("vision", "tag corner error vs ground truth (mean)", f"{mine[1]:.3f} px",
             "<= 0.05 px", "(peers in the row above)", mine[1] <= 0.05)
     rot, alpha = rotation_accuracy(sc, frames)
-    rep.add("vision", f"R_tilde from detected corners vs truth over {len(rot)} frames",
+    rot0, alpha0 = rotation_accuracy(sc, frames, known_normal=False)
+    rep.add("vision", f"R_tilde from detected corners vs truth over {len(rot)} frames "
+            "(reference normal held fixed, homography_node's default)",
             f"median {np.median(rot):.2e}, max {np.max(rot):.2e} rad", "<= 1e-3 rad",
-            "", bool(np.max(rot) <= 1e-3))
+            f"plain homography decomposition: median {np.median(rot0):.2e}, max "
+            f"{np.max(rot0):.2e} rad", bool(np.max(rot) <= 1e-3))
     rep.add("vision", "alpha_1 = z_r / z from detected corners vs truth",
-            f"median {np.median(alpha):.2e}, max {np.max(alpha):.2e}", "<= 1e-3", "",
+            f"median {np.median(alpha):.2e}, max {np.max(alpha):.2e}", "<= 1e-3",
+            f"plain decomposition: median {np.median(alpha0):.2e}, max {np.max(alpha0):.2e}",
             bool(np.max(alpha) <= 1e-3))
     from .bench_ros import vision_latency
     seconds = 3.0 if smoke else 10.0
@@ -200,11 +204,12 @@ def section_vision(rep, sc, smoke, frames, visp):
             f"{_pct(default, 99):.1f} ms", _pct(shm, 50) <= 5.0)
 
 
-def rotation_accuracy(sc, frames):
+def rotation_accuracy(sc, frames, known_normal=True):
     """R_tilde and alpha_1 errors from the node's detector on rendered frames.
 
     Each frame is compared with the taught reference file of the pose it is near
-    (config/reference_pose_<k>.yaml), exactly as homography_node does.
+    (config/reference_pose_<k>.yaml), as homography_node does: with ``known_normal`` the
+    file's plane normal is held fixed (its default), else the plain decomposition.
     """
     from .core import homography as hg
     from .paths import config_path
@@ -217,7 +222,8 @@ def rotation_accuracy(sc, frames):
     for f in frames:
         ref = refs[f["reference"]]
         p = ext.extract(f["gray"], sc.K)
-        res = hg.compute(p, ref.pixels, sc.K, n_prior=ref.normal)
+        res = hg.compute(p, ref.pixels, sc.K, n_prior=ref.normal,
+                         n_known=ref.normal if known_normal else None)
         R_true = f["c_R_b"] @ f["ref_c_R_b"].T
         rot.append(_angle(res.R @ R_true.T))
         alpha.append(abs(res.alpha[fi] - f["ref_z"][fi] / f["z"][fi]))
