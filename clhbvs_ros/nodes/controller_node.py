@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 import yaml
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped, PolygonStamped, TransformStamped, Vector3Stamped
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, JointState
@@ -26,6 +27,8 @@ from clhbvs_ros.core.cl_hbvs import CLHBVSController, Gains
 from clhbvs_ros.core.joint_buffer import JointStateBuffer
 from clhbvs_ros.core.limits import DTAU_MAX, TAU_MAX, TorqueLimiter
 from clhbvs_ros.core.robot_model import CameraMount, RobotModel
+from clhbvs_ros.nodes.cdr import (CdrError, decode_names, float64_multiarray, is_little_endian,
+                                  parse_joint_state)
 from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run, stamp_ns, Throttle
 from clhbvs_ros.paths import resolve_config
 from clhbvs_ros.vision.reference import load_reference, ReferenceError
@@ -116,15 +119,17 @@ class ControllerNode(Node):
         self.pub_ew = self.create_publisher(Vector3Stamped, "/clhbvs/e_omega", reliable(10))
         self.pub_x = self.create_publisher(PointStamped, "/clhbvs/x_hat", reliable(10))
         self.pub_s = self.create_publisher(JointState, "/clhbvs/scalars", reliable(10))
+        # raw: the 1 kHz path parses the CDR bytes itself (clhbvs_ros.nodes.cdr)
         self.create_subscription(JointState, p["joint_states_topic"], self.on_joint_state,
-                                 reliable(20))
+                                 reliable(20), raw=True)
         self.create_subscription(TransformStamped, "/homography/transform", self.on_transform,
                                  reliable(10))
         self.create_subscription(PolygonStamped, "/homography/points", self.on_points,
                                  reliable(10))
         self.create_subscription(CameraInfo, "/camera/color/camera_info", self.on_info,
                                  reliable(10))
-        self.cmd = Float64MultiArray()
+        self._names_blob = None                   # name bytes of the last joint state
+        self._stamp = (0, 0)                      # (sec, nanosec) of the joint state in work
         self.create_timer(0.01, self._check_deferred)
         self.log.info(f"controller_node: kappa = {self.ctl.gains.kappa}, references "
                       f"{p['reference_sequence']} every {p['switch_period_s']} s, gravity "
@@ -280,26 +285,41 @@ class ControllerNode(Node):
         seq = self.p["reference_sequence"]
         return seq[max(self.seq_index, 0)]
 
-    def _parse(self, msg):
-        """(t, q, dq) of our joints, or raise ValueError naming what is wrong."""
-        if self.index is None or len(msg.name) != self._n_names or \
-                any(msg.name[i] != n for i, n in zip(self.index, self.names)):
-            try:
-                self.index = [list(msg.name).index(n) for n in self.names]
-            except ValueError:
-                missing = [n for n in self.names if n not in msg.name]
-                raise ValueError(f"joint state lacks {', '.join(missing)}") from None
-            self._n_names = len(msg.name)
-        m = len(msg.name)
-        if len(msg.position) != m or len(msg.velocity) != m:
-            raise ValueError(f"joint state has {m} names, {len(msg.position)} positions and "
-                             f"{len(msg.velocity)} velocities")
-        pos, vel = msg.position, msg.velocity
-        q = np.array([pos[i] for i in self.index])
-        dq = np.array([vel[i] for i in self.index])
+    def _parse(self, raw):
+        """(t, q, dq) of our joints from a serialized JointState, or raise ValueError."""
+        try:
+            sec, nanosec, blob, pos, vel = parse_joint_state(raw)
+            if blob != self._names_blob:            # names changed: find our joints again
+                names = decode_names(blob, is_little_endian(raw))
+                self._names_blob = None
+                try:
+                    self.index = [names.index(n) for n in self.names]
+                except ValueError:
+                    missing = [n for n in self.names if n not in names]
+                    raise ValueError(f"joint state lacks {', '.join(missing)}") from None
+                self._n_names = len(names)
+                self._names_blob = blob
+        except CdrError as exc:
+            raise ValueError(f"unreadable joint state: {exc}") from None
+        m = self._n_names
+        if len(pos) != m or len(vel) != m:
+            raise ValueError(f"joint state has {m} names, {len(pos)} positions and "
+                             f"{len(vel)} velocities")
+        q = pos[self.index]
+        dq = vel[self.index]
         if not math.isfinite(float(q @ q + dq @ dq)):
             raise ValueError(f"joint state has NaN/inf: q = {q.tolist()}, dq = {dq.tolist()}")
-        return stamp_ns(msg.header.stamp) * 1e-9, q, dq
+        self._stamp = (sec, nanosec)
+        return sec + 1e-9 * nanosec, q, dq
+
+    @staticmethod
+    def _raw_time(raw):
+        """Stamp [s] of a serialized JointState (header first); None when unreadable."""
+        try:
+            sec, nanosec, *_ = parse_joint_state(raw)
+        except CdrError:
+            return None
+        return sec + 1e-9 * nanosec
 
     _n_names = -1
 
@@ -317,7 +337,9 @@ class ControllerNode(Node):
         self._tick(msg)
 
     def _waiting_for_frame(self, msg):
-        t = stamp_ns(msg.header.stamp) * 1e-9
+        t = self._raw_time(msg)
+        if t is None:
+            return False                         # _tick reports it
         due = [tf for tf in self._expected if tf <= t - self.p["vision_delay_s"] + 1e-9]
         measured = {round(m[0], 6) for m in self.queue}
         return any(round(tf, 6) not in measured for tf in due)
@@ -330,7 +352,7 @@ class ControllerNode(Node):
         if not timed_out and self._waiting_for_frame(msg):
             return
         if timed_out:
-            t = stamp_ns(msg.header.stamp) * 1e-9
+            t = self._raw_time(msg) or 0.0
             late = sorted(tf for tf in self._expected if tf <= t - self.p["vision_delay_s"]
                           + 1e-9)
             self.warn("warning", "vision_late", f"no measurement of the frame at t = "
@@ -398,7 +420,7 @@ class ControllerNode(Node):
         # time from the joint state's callback to the command's publication [us]
         self.tick_us.append((time.perf_counter() - t_start) * 1e6)
         if tau is not None and self.ticks % self.p["diagnostics_every"] == 0:
-            self._diagnostics(msg.header.stamp, out, kin)
+            self._diagnostics(Time(sec=self._stamp[0], nanosec=self._stamp[1]), out, kin)
         if len(self.tick_us) > 20000:
             del self.tick_us[:10000]
 
@@ -491,8 +513,7 @@ class ControllerNode(Node):
         tau, _ = self.limiter(tau, dt)
         if not math.isfinite(float(tau @ tau)):               # cannot happen; never send NaN
             tau = np.zeros(7)
-        self.cmd.data = tau.tolist()
-        self.pub_cmd.publish(self.cmd)
+        self.pub_cmd.publish(float64_multiarray(tau))          # serialized (cdr.py)
         self.ticks += 1
 
     def _diagnostics(self, stamp, out, kin):

@@ -1,0 +1,58 @@
+"""The controller's direct CDR path against rclpy's own serialisation."""
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from clhbvs_ros.nodes.cdr import (CdrError, decode_names, float64_multiarray, is_little_endian,
+                                  parse_joint_state)
+
+
+def _joint_state(rng, n_names, frame_id, n_pos, n_vel, n_eff):
+    m = JointState()
+    m.header.stamp.sec = int(rng.integers(0, 2**31 - 1))
+    m.header.stamp.nanosec = int(rng.integers(0, 10**9))
+    m.header.frame_id = frame_id
+    m.name = [f"fr3_joint{i}" + "x" * int(rng.integers(0, 5)) for i in range(n_names)]
+    m.position = rng.normal(size=n_pos).tolist()
+    m.velocity = rng.normal(size=n_vel).tolist()
+    m.effort = rng.normal(size=n_eff).tolist()
+    return m
+
+
+@pytest.mark.parametrize("frame_id", ["", "a", "base", "panda_link0_long_name"])
+def test_parse_joint_state_matches_rclpy(frame_id):
+    rng = np.random.default_rng(len(frame_id))
+    for n_names, n_pos, n_vel, n_eff in ((7, 7, 7, 7), (9, 9, 9, 0), (7, 7, 0, 0),
+                                         (0, 0, 0, 0), (3, 5, 2, 1)):
+        m = _joint_state(rng, n_names, frame_id, n_pos, n_vel, n_eff)
+        buf = serialize_message(m)
+        sec, nsec, blob, pos, vel = parse_joint_state(buf)
+        assert (sec, nsec) == (m.header.stamp.sec, m.header.stamp.nanosec)
+        assert decode_names(blob, is_little_endian(buf)) == list(m.name)
+        np.testing.assert_array_equal(pos, np.array(m.position))
+        np.testing.assert_array_equal(vel, np.array(m.velocity))
+
+
+def test_float64_multiarray_deserializes_with_rclpy():
+    for n in (7, 1, 0):
+        values = np.arange(n) * 1.5 - 3.0
+        msg = deserialize_message(float64_multiarray(values), Float64MultiArray)
+        assert list(msg.data) == values.tolist()
+        assert list(msg.layout.dim) == [] and msg.layout.data_offset == 0
+
+
+def test_bad_buffers_raise_a_clear_error():
+    m = _joint_state(np.random.default_rng(0), 7, "base", 7, 7, 7)
+    buf = serialize_message(m)
+    for cut in (0, 3, 10, 40, 150, len(buf) - 70):      # (effort is not read)
+        with pytest.raises(CdrError):
+            parse_joint_state(buf[:cut])
+    with pytest.raises(CdrError, match="encapsulation"):
+        parse_joint_state(b"\x07\x07" + buf[2:])
+    bad = bytearray(buf)
+    bad[24:28] = (10**6).to_bytes(4, "little")   # the name count (after "base\\0" + padding)
+    with pytest.raises(CdrError):
+        parse_joint_state(bytes(bad))
