@@ -53,6 +53,8 @@ def test_fault_is_survived_and_the_servo_reconverges(ros_node, tmp_path, name, f
     if "occluded" in name:
         assert "holding (damping, learning frozen): measurement is" in log
         assert log.count("measurements fresh: servoing") >= 2          # and resumed
+        # each transition is logged once, not once per 1 kHz tick of the 1 s occlusion
+        assert log.count("measurement is") <= 3, log.count("measurement is")
 
 
 def test_controller_restart_and_bridge_reset_are_survived(ros_node, tmp_path):

@@ -13,6 +13,7 @@ torque limits and rate limited; each transition logged once. See README "control
 
 import math
 import os
+import re
 import time
 
 import numpy as np
@@ -35,6 +36,8 @@ from clhbvs_ros.vision.reference import load_reference, ReferenceError
 
 _PAPER_R = [0.738606, -0.674126, -0.003973, 0.673812, 0.738420, -0.026708,
             0.020938, 0.017050, 0.999635]
+_NUMBER = re.compile(r"[-+]?\d[\d.e+-]*")
+
 PARAMETERS = {
     "joint_prefix": ("panda_", "joint name prefix (fr3_ on an FR3)"),
     "robot_model": ("", "MJCF of the arm (default: the package's Panda)"),
@@ -490,13 +493,19 @@ class ControllerNode(Node):
                           f"at t = {t - self.t0:.3f} s")
 
     def _set_hold(self, reason):
-        if reason != self.held_logged:
+        """Log a hold (or the end of one) once per transition, not once per tick.
+
+        Reasons that differ only in their numbers ("measurement is 0.21 s old", "... 0.22
+        s old") are one state.
+        """
+        key = None if reason is None else _NUMBER.sub("#", reason)
+        if key != self.held_logged:
             if reason is None:
                 self.log.info("measurements fresh: servoing")
             else:
                 self.log.warning(f"holding (damping{'' if self.robot_comp else ' + g(q)'}, "
                                  f"learning frozen): {reason}")
-            self.held_logged = reason
+            self.held_logged = key
 
     def _publish_hold(self, q, dq, kin=None):
         self.counts["hold"] += 1
