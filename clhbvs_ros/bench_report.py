@@ -78,9 +78,10 @@ def _machine():
     try:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                              text=True, cwd=os.path.dirname(__file__), timeout=10)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, timeout=10,
-                               cwd=os.path.dirname(__file__)).stdout.strip()
+        dirty = [line for line in subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+            text=True, timeout=10, cwd=os.path.dirname(__file__)).stdout.splitlines()
+            if not line[3:].startswith("bench/")]           # the report being rewritten
         info["commit"] = rev.stdout.strip() + (" (with local changes)" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         pass
