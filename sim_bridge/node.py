@@ -24,6 +24,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
+from clhbvs_ros.nodes.cdr import CdrError, clock, JointStateSerializer, parse_float64_multiarray
 from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run
 
 COMMAND_TOPIC = "/effort_controller/commands"
@@ -113,8 +114,10 @@ class SimBridge(Node):
                                                  reliable(10))
         self.pub_diag = self.create_publisher(DiagnosticArray, "/sim/diagnostics", reliable(5))
         events = SubscriptionEventCallbacks(incompatible_type=self._on_incompatible_type)
+        # raw: commands and joint states go as CDR bytes (clhbvs_ros.nodes.cdr), no message
+        # objects on the 1 kHz path
         self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command,
-                                 reliable(10), event_callbacks=events)
+                                 reliable(10), event_callbacks=events, raw=True)
         self.create_service(Trigger, "/sim/reset", self._on_reset)
         self.create_service(SetBool, "/sim/pause", self._on_pause)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -138,9 +141,7 @@ class SimBridge(Node):
         self.frames = 0
         self.render_ms = []
         self.steps_wall0 = None
-        self._js = JointState()
-        self._js.name = self.names
-        self._clock = Clock()
+        self._js = JointStateSerializer(self.names)
         if not self.phys.corners_in_view():
             c = self.phys.corners_in_camera()
             self.get_logger().warning(f"tag is not (fully) in the camera's view at start: "
@@ -170,11 +171,15 @@ class SimBridge(Node):
                                  f"expected 7 values >= 0")
 
     # -- callbacks (executor thread) ------------------------------------------------------
-    def _on_command(self, msg):
+    def _on_command(self, raw):
         from .physics import CommandError
         try:
+            try:
+                values = parse_float64_multiarray(raw).copy()   # writable, own memory
+            except CdrError as exc:
+                raise CommandError(f"unreadable command: {exc}") from None
             with self.lock:
-                self.phys.set_command(msg.data)
+                self.phys.set_command(values)
                 self.cmd_count += 1
                 self.last_cmd_wall = time.monotonic()
                 self.hold_reported = False
@@ -246,15 +251,10 @@ class SimBridge(Node):
 
     def _publish_state(self):
         q, dq, eff = self.phys.joint_state()
-        stamp = self._stamp(self.phys.time)
-        js = self._js
-        js.header.stamp = stamp
-        js.position = q.tolist()
-        js.velocity = dq.tolist()
-        js.effort = eff.tolist()
-        self.pub_js.publish(js)
-        self._clock.clock = stamp
-        self.pub_clock.publish(self._clock)
+        ns = int(round(self.phys.time * 1e9))
+        sec, nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        self.pub_js.publish(self._js.serialize(sec, nanosec, q, dq, eff))
+        self.pub_clock.publish(clock(sec, nanosec))
         return q
 
     def _camera_info(self, stamp):

@@ -56,3 +56,37 @@ def test_bad_buffers_raise_a_clear_error():
     bad[24:28] = (10**6).to_bytes(4, "little")   # the name count (after "base\\0" + padding)
     with pytest.raises(CdrError):
         parse_joint_state(bytes(bad))
+
+
+def test_joint_state_serializer_and_clock_deserialize_with_rclpy():
+    from rosgraph_msgs.msg import Clock
+    from clhbvs_ros.nodes.cdr import clock, JointStateSerializer
+    rng = np.random.default_rng(5)
+    for frame_id, names in (("", [f"panda_joint{i}" for i in range(1, 8)]),
+                            ("base_link", ["a", "bb", "ccc"]), ("x", [])):
+        ser = JointStateSerializer(names, frame_id)
+        n = len(names)
+        q, dq, eff = rng.normal(size=n), rng.normal(size=n), rng.normal(size=n)
+        msg = deserialize_message(ser.serialize(12, 345, q, dq, eff), JointState)
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (12, 345)
+        assert msg.header.frame_id == frame_id and list(msg.name) == names
+        assert list(msg.position) == q.tolist() and list(msg.velocity) == dq.tolist()
+        assert list(msg.effort) == eff.tolist()
+    c = deserialize_message(clock(7, 8), Clock)
+    assert (c.clock.sec, c.clock.nanosec) == (7, 8)
+
+
+def test_parse_float64_multiarray_matches_rclpy():
+    from std_msgs.msg import MultiArrayDimension
+    from clhbvs_ros.nodes.cdr import parse_float64_multiarray
+    for dims, n in (([], 7), ([("joints", 7, 7)], 7), ([("a", 2, 6), ("bcd", 3, 3)], 6),
+                    ([], 0)):
+        m = Float64MultiArray()
+        m.layout.dim = [MultiArrayDimension(label=lab, size=s, stride=st)
+                        for lab, s, st in dims]
+        m.layout.data_offset = 0
+        m.data = (np.arange(n) * 0.25).tolist()
+        buf = serialize_message(m)
+        np.testing.assert_array_equal(parse_float64_multiarray(buf), np.arange(n) * 0.25)
+    with pytest.raises(CdrError):
+        parse_float64_multiarray(serialize_message(m)[:6] + b"\x07\x00\x00\x00")

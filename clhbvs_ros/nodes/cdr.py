@@ -108,3 +108,86 @@ def float64_multiarray(values):
     if data.size == 0:
         return head
     return head + b"\x00\x00\x00\x00" + data.tobytes()       # 12 -> 16: aligned to 8
+
+
+def parse_float64_multiarray(buf):
+    """Parse a serialized ``std_msgs/Float64MultiArray``; return its data (float64 array).
+
+    The layout's dimensions are skipped. Raises CdrError naming what is wrong.
+    """
+    buf = memoryview(buf)
+    if len(buf) < 4 or buf[0] != 0 or buf[1] not in (0, 1):
+        raise CdrError("not a CDR message (bad encapsulation header)")
+    e = "<" if buf[1] == 1 else ">"
+    p = buf[4:]
+    try:
+        (n_dims,) = struct.unpack_from(e + "I", p, 0)
+        if n_dims > _MAX_COUNT:
+            raise CdrError(f"layout dimension count {n_dims} is implausible")
+        pos = 4
+        for _ in range(n_dims):              # label (string), size, stride (uint32)
+            (length,) = struct.unpack_from(e + "I", p, pos)
+            pos = _align(pos + 4 + length, 4) + 8
+        pos = _align(pos, 4) + 4              # data_offset
+        (count,) = struct.unpack_from(e + "I", p, pos)
+        if count > _MAX_COUNT:
+            raise CdrError(f"data count {count} is implausible")
+        pos += 4
+        if count:
+            pos = _align(pos, 8)
+        if pos + 8 * count > len(p):
+            raise CdrError("data runs past the end of the message")
+    except struct.error:
+        raise CdrError("message is truncated") from None
+    return np.frombuffer(p, dtype=e + "f8", count=count, offset=pos)
+
+
+def _string(s, offset):
+    """CDR bytes of a string starting at payload ``offset`` (4-aligned), with padding."""
+    raw = s.encode("utf-8") + b"\x00"
+    out = struct.pack("<I", len(raw)) + raw
+    end = offset + len(out)
+    return out + b"\x00" * (_align(end, 4) - end)
+
+
+class JointStateSerializer:
+    """Serialize ``sensor_msgs/JointState`` with fixed names and frame id, fast.
+
+    Everything but the stamp and the three arrays is built once. ``n`` values per array
+    (position, velocity, effort), little-endian CDR.
+    """
+
+    def __init__(self, names, frame_id=""):
+        self.n = len(names)
+        body = _string(frame_id, 8)
+        off = 8 + len(body)
+        body += struct.pack("<I", self.n)
+        off += 4
+        for name in names:
+            s = _string(name, off)
+            body += s
+            off += len(s)
+        self._prefix = body                       # after the stamp, before the arrays
+        # each array: count (4-aligned), padding to 8 when not empty, n doubles
+        self._heads = []
+        for _ in range(3):
+            head = struct.pack("<I", self.n)
+            off += 4
+            pad = (_align(off, 8) - off) if self.n else 0
+            self._heads.append(head + b"\x00" * pad)
+            off += pad + 8 * self.n
+
+    def serialize(self, sec, nanosec, position, velocity, effort):
+        """Return the message bytes for this stamp and these (n,) arrays."""
+        parts = [b"\x00\x01\x00\x00", struct.pack("<iI", sec, nanosec), self._prefix]
+        for head, values in zip(self._heads, (position, velocity, effort)):
+            a = np.ascontiguousarray(values, dtype="<f8")
+            if a.size != self.n:
+                raise ValueError(f"expected {self.n} values, got {a.size}")
+            parts += (head, a.tobytes())
+        return b"".join(parts)
+
+
+def clock(sec, nanosec):
+    """Serialize ``rosgraph_msgs/Clock``."""
+    return struct.pack("<4siI", b"\x00\x01\x00\x00", sec, nanosec)
