@@ -36,6 +36,12 @@ export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 101 ))}"
 rm -rf "$OUT/bag"; mkdir -p "$OUT/logs"
 CFG="$ROOT/install/clhbvs_ros/share/clhbvs_ros/config"
 DELAY=0.01; [[ $MODE == realtime ]] && DELAY=0.0
+# realtime: commands arrive a few ms late (two processes on shared cores); the paper's plant
+# has no motor inertia, and its K_d damping on the 0.0067 kg m^2 wrist is unstable with >= 2 ms
+# of command delay (measured). A real Panda's rotor inertia (0.1 kg m^2, MuJoCo Menagerie's
+# value) makes it stable up to at least 8 ms; lockstep keeps the paper's plant.
+ARMATURE="[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"
+[[ $MODE == realtime ]] && ARMATURE="[0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1]"
 TOPICS="['/joint_states','/effort_controller/commands','/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/scalars','/clhbvs/reference','/ground_truth/camera_pose','/ground_truth/tag_corners','/clock']"
 echo "demo_sim: $CONTROLLER-HBVS, $DURATION s sim, $MODE, ROS_DOMAIN_ID=$ROS_DOMAIN_ID -> $OUT"
 start=$(date +%s.%N)
@@ -45,6 +51,7 @@ start_node "$OUT/logs/controller_node.log" controller_node --ros-args --params-f
   -p "kappa:=$KAPPA" -p "vision_delay_s:=$DELAY" -p switch_ramp_s:=0.5
 start_node "$OUT/logs/sim_bridge.log" sim_bridge --ros-args --params-file "$CFG/sim_bridge.yaml" \
   -p "mode:=$MODE" -p wait_for_subscribers:=2 -p wait_in_realtime:=true \
+  -p "joint_armature:=$ARMATURE" \
   -p "wait_for_publishers:=['/homography/points','/features/corners','/clhbvs/scalars']"
 STOP=$(python -c "print(float('$DURATION'))")
 if ! "$CLHBVS_LIB/recorder" --ros-args -p "output:=$OUT/bag" -p "topics:=$TOPICS" \

@@ -56,6 +56,9 @@ PARAMETERS = {
                          "wait_for_publishers) before the clock starts, so that no node is "
                          "still starting up or discovering peers at t = 0"),
     "hold_damping": ([10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0], "hold damping [N m s/rad]"),
+    "joint_armature": ([0.0] * 7, "reflected rotor inertia per joint [kg m^2] (0: the "
+                       "paper's simulation; a real Panda's motors add about 0.1, the value of "
+                       "MuJoCo Menagerie's Panda)"),
     "fault_start_s": (-1.0, "fault injection window start [s sim time] (< 0: no faults)"),
     "fault_duration_s": (0.0, "fault injection window length [s]"),
     "fault_occlude": (False, "in the window: black images (tag occluded)"),
@@ -96,7 +99,8 @@ class SimBridge(Node):
         try:
             self.phys = BridgePhysics(self.scenario, p["gravity_compensated_by_robot"],
                                       p["hold_damping"], p["limit_torques"],
-                                      q0=self.scenario.references.get(p["initial_pose"]))
+                                      q0=self.scenario.references.get(p["initial_pose"]),
+                                      armature=p["joint_armature"])
         except SceneError as exc:
             raise ConfigError(str(exc)) from None
         self.lock = threading.Lock()
@@ -166,6 +170,9 @@ class SimBridge(Node):
                 p["fault_duration_s"] < 0:
             raise ParameterError("parameters fault_drop_fraction must be in [0, 1], "
                                  "fault_latency_s and fault_duration_s >= 0")
+        arm = list(p["joint_armature"])
+        if len(arm) != 7 or min(arm) < 0 or not all(np.isfinite(arm)):
+            raise ParameterError(f"parameter joint_armature = {arm}: expected 7 values >= 0")
         if len(p["hold_damping"]) != 7 or min(p["hold_damping"]) < 0:
             raise ParameterError(f"parameter hold_damping = {list(p['hold_damping'])}: "
                                  f"expected 7 values >= 0")

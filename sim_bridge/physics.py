@@ -52,7 +52,7 @@ class BridgePhysics:
 
     def __init__(self, scenario, gravity_compensated_by_robot=True,
                  hold_damping=(10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0), limit_torques=True,
-                 q0=None):
+                 q0=None, armature=None):
         self.sc = scenario
         self.model = build_scene(scenario)
         self.data = mujoco.MjData(self.model)
@@ -69,6 +69,8 @@ class BridgePhysics:
         # actuator force limits are the limiter's job (it counts); MuJoCo must not clip
         self.model.actuator_ctrllimited[:] = 0
         self.model.jnt_actfrclimited[:] = 0
+        if armature is not None:         # reflected rotor inertia of the joints [kg m^2]
+            self.model.dof_armature[:7] = np.asarray(armature, dtype=float)
         self.reset()
 
     # -- state -------------------------------------------------------------------------

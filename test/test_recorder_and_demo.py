@@ -61,6 +61,23 @@ def test_recorder_keeps_every_message_published_before_it_stops(ros_node, tmp_pa
     assert "closed" in rec.output()
 
 
+def test_recorder_never_uses_its_writer_from_two_threads(tmp_path):
+    """New topics (executor thread) and messages (writer thread) must not interleave in the
+    bag writer (rosbags' MCAP writer is not thread-safe: a channel record written while a
+    chunk closes corrupted a bag in a realtime demo). The probe makes each writer call last
+    2 ms and counts overlapping calls while topics appear mid-run."""
+    import sys
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "test", "recorder_overlap_probe.py"),
+                        str(tmp_path / "bag")], capture_output=True, text=True, timeout=60,
+                       env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id())))
+    assert r.returncode == 0, r.stderr[-2000:]
+    line = [x for x in r.stdout.splitlines() if x.startswith("overlaps")][-1]
+    overlaps, connections = int(line.split()[1]), int(line.split()[3])
+    assert connections == 4, line
+    assert overlaps == 0, line
+    _read(tmp_path / "bag")                              # and the bag reads back
+
+
 def test_demo_script_short_run_leaves_results_and_no_processes(tmp_path):
     out = tmp_path / "demo"
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()))

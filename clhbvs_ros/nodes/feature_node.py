@@ -50,7 +50,9 @@ class FeatureNode(Node):
         if not p["info_timeout_s"] > 0:
             raise ConfigError(f"parameter info_timeout_s = {p['info_timeout_s']}: must be > 0")
         self.pub = self.create_publisher(PolygonStamped, p["features_topic"], reliable(10))
-        self.create_subscription(Image, p["image_topic"], self.on_image, reliable(5))
+        # depth 1: when detection falls behind, the newest frame is processed, not a backlog
+        # (a queue of 5 frames at 30 Hz is up to 165 ms of added latency)
+        self.create_subscription(Image, p["image_topic"], self.on_image, reliable(1))
         self.create_subscription(CameraInfo, p["camera_info_topic"], self.on_info, reliable(20))
         self.create_timer(0.1, self.drop_stale)
         self.infos = OrderedDict()       # stamp -> CameraInfo

@@ -60,6 +60,10 @@ class Recorder(Node):
         plugin = StoragePlugin.MCAP if p["storage"] == "mcap" else StoragePlugin.SQLITE3
         self.writer = Writer(p["output"], version=9, storage_plugin=plugin)
         self.writer.open()
+        # the writer is not thread-safe: new connections (executor thread) and messages
+        # (writer thread) must not interleave inside a chunk (seen: a corrupt MCAP chunk
+        # when a topic appeared mid-run under load)
+        self.writer_lock = threading.Lock()
         self.waiting = set(topics)
         self.connections = {}
         self.counts = {t: 0 for t in topics}
@@ -100,7 +104,9 @@ class Recorder(Node):
                                             f"not recorded")
                     self.waiting.discard(topic)
                     continue
-                conn = self.writer.add_connection(topic, type_name, typestore=self.typestore)
+                with self.writer_lock:
+                    conn = self.writer.add_connection(topic, type_name,
+                                                      typestore=self.typestore)
                 self.connections[topic] = conn
                 self.create_subscription(cls, topic,
                                          lambda data, t=topic: self.q.put((t, self.sim_ns, data)),
@@ -126,7 +132,8 @@ class Recorder(Node):
                 self.get_logger().error(f"{topic}: message does not decode ({exc}); "
                                         f"written as received")
                 raw = bytes(data)
-            self.writer.write(conn, t_ns, raw)
+            with self.writer_lock:
+                self.writer.write(conn, t_ns, raw)
             self.counts[topic] += 1
 
     def progress(self):
@@ -146,7 +153,8 @@ class Recorder(Node):
         self.closed = True
         self.q.put(None)
         self.thread.join()
-        self.writer.close()
+        with self.writer_lock:
+            self.writer.close()
         counts = ", ".join(f"{t}: {c}" for t, c in sorted(self.counts.items()))
         print(f"[recorder] closed {self.p['output']}: {counts}", flush=True)
 
