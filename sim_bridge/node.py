@@ -368,7 +368,7 @@ class SimBridge(Node):
             self._wait_for_partner()
             wall0 = time.monotonic()
         try:
-            while rclpy.ok() and not self.stop:
+            while self._running():
                 if self.reset_requested:
                     with self.lock:
                         self.phys.reset()
@@ -391,7 +391,7 @@ class SimBridge(Node):
                 if self.phys.steps % self.frame_ticks == 0:
                     self._request_frame(qpos, lockstep)
                 if lockstep:
-                    if not rclpy.ok():
+                    if not self._running():
                         break
                     with self.lock:
                         ok = self.cmd_event.wait_for(lambda: self.cmd_count > count,
@@ -419,13 +419,17 @@ class SimBridge(Node):
             self.stop = True
             render_thread.join(timeout=2.0)
 
+    def _running(self):
+        """Return False once SIGINT/SIGTERM came (nodes.common.run sets stop_requested)."""
+        return rclpy.ok() and not self.stop and not getattr(self, "stop_requested", False)
+
     def _wait_for_partner(self):
         """Start once a controller listens to joint states and commands.
 
         Used in lockstep, and in realtime with wait_in_realtime.
         """
         said = False
-        while rclpy.ok() and not self.stop:
+        while self._running():
             topics = [t for t in self.p["wait_for_publishers"] if t]
             if self.pub_js.get_subscription_count() >= self.p["wait_for_subscribers"] and \
                     self.count_publishers(COMMAND_TOPIC) > 0 and \
@@ -442,7 +446,7 @@ class SimBridge(Node):
 
     def _wait_render(self):
         while not self.render_done.wait(timeout=0.1):
-            if self.stop or not rclpy.ok():
+            if not self._running():
                 return False
         return True
 

@@ -37,6 +37,30 @@ def test_hold_mode_keeps_the_arm_without_commands(paper):
     assert np.abs(b.joint_state()[0] - paper.q0).max() < 1e-6
 
 
+@pytest.mark.parametrize("armature, delay_ms, stable", [
+    (0.0, 0, True), (0.0, 2, False), (0.0, 5, False),       # the paper's plant
+    (0.1, 2, True), (0.1, 5, True), (0.1, 8, True)])        # with rotor inertia
+def test_delayed_damping_needs_rotor_inertia(paper, armature, delay_ms, stable):
+    """The controller's hold, tau = -K_d dq (paper's K_d), applied delay_ms late: on the
+    armature-free plant the 0.0067 kg m^2 wrist goes unstable from 2 ms; with 0.1 kg m^2
+    per joint (joint_armature, what demo_sim.sh --realtime sets) it stays put."""
+    from sim_bridge.physics import BridgePhysics
+    K_d = np.array([22.0, 20.0, 22.0, 20.0, 5.0, 5.0, 4.0])
+    phys = BridgePhysics(paper, limit_torques=False, armature=[armature] * 7)
+    phys.data.qvel[:] = 0.01                               # a small disturbance
+    history = []
+    for _ in range(2000):
+        _, dq, _ = phys.joint_state()
+        if np.abs(dq).max() > 10.0:                       # diverged: no need to go on
+            break
+        history.append(-K_d * dq)
+        phys.set_command(history[max(0, len(history) - 1 - delay_ms)])
+        phys.step()
+    speed = float(np.abs(phys.joint_state()[1]).max())
+    print(f"armature {armature}, command {delay_ms} ms late: max |dq| after 2 s = {speed:.3g}")
+    assert (speed < 1e-3) if stable else (speed > 1.0)
+
+
 def test_torque_and_rate_limits_like_the_robot():
     from clhbvs_ros.core.limits import TorqueLimiter
     lim = TorqueLimiter(dt=0.001)

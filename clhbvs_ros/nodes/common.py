@@ -109,29 +109,35 @@ def run(prog, factory, parameters, args=None, run_main=None):
         sys.exit(0)
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     holder = {}
+    stop = threading.Event()
 
     def _stop(signum, frame):
+        # Only flags here: the handler can run in the middle of a callback, and shutting
+        # rclpy down under it makes that callback's publish fail ("context is invalid").
+        # The spin loop sees the flag within its 0.1 s timeout; the node is then shut
+        # down from the main thread with no callback running.
         node = holder.get("node")
         if node is not None:
             node.stop_requested = True
         drain = getattr(node, "drain_s", 0.0) if node is not None else 0.0
         if drain > 0:           # keep taking messages that are on their way, then stop
-            threading.Timer(drain, rclpy.try_shutdown).start()
+            threading.Timer(drain, stop.set).start()
         else:
-            rclpy.try_shutdown()
+            stop.set()
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
     code = 0
     try:
         node = factory()
         node.stop_requested = False
+        node.stop_event = stop                  # a node may set it to stop itself
         holder["node"] = node
         executor = make_executor(getattr(node, "executor_kind", "single_threaded"))
         executor.add_node(node)
         if run_main is None:
-            _spin(executor)
+            _spin(executor, stop)
         else:
-            t = threading.Thread(target=_spin, args=(executor,), daemon=True)
+            t = threading.Thread(target=_spin, args=(executor, stop), daemon=True)
             t.start()
             run_main(node)
     except ConfigError as exc:
@@ -167,9 +173,9 @@ def make_executor(kind="single_threaded"):
     return SingleThreadedExecutor()
 
 
-def _spin(executor):
+def _spin(executor, stop):
     # spin_once with a timeout, not spin(): Python runs signal handlers only between calls
-    while rclpy.ok(context=executor.context):
+    while rclpy.ok(context=executor.context) and not stop.is_set():
         try:
             executor.spin_once(timeout_sec=0.1)
         except (ExternalShutdownException, KeyboardInterrupt):

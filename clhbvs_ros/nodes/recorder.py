@@ -86,8 +86,9 @@ class Recorder(Node):
         stop = self.p["stop_at_sim_time_s"]
         if stop >= 0 and self.sim_ns >= stop * 1e9 and not self.done.is_set():
             self.done.set()
-            import rclpy
-            threading.Timer(self.drain_s, rclpy.try_shutdown).start()
+            stop = getattr(self, "stop_event", None)      # set by nodes.common.run
+            if stop is not None:
+                threading.Timer(self.drain_s, stop.set).start()
 
     def discover(self):
         """Subscribe to topics whose type has appeared in the graph."""

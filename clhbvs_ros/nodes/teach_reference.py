@@ -101,9 +101,13 @@ class TeachReference(Node):
             self.stop()
 
     def stop(self):
-        """Leave spin()."""
-        import rclpy
-        rclpy.try_shutdown()
+        """Leave the spin loop (run() then shuts down from the main thread)."""
+        stop = getattr(self, "stop_event", None)          # set by nodes.common.run
+        if stop is not None:
+            stop.set()
+        else:
+            import rclpy
+            rclpy.try_shutdown()
 
     def on_shutdown(self):
         """Exit code for run()."""
