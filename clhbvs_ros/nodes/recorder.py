@@ -31,6 +31,10 @@ PARAMETERS = {
     "progress_period_s": (1.0, "print a progress line this often [s]; 0: never"),
     "queue_depth": (2000, "subscription queue depth (reliable)"),
     "drain_s": (0.5, "after SIGINT/SIGTERM or the stop time, keep taking messages this long"),
+    "subscribe_last": (["/joint_states"], "topics subscribed only after every other listed "
+                       "topic (or once type_timeout_s has passed): sim_bridge starts when "
+                       "/joint_states has its subscribers, so it then starts with every topic "
+                       "being recorded"),
 }
 
 
@@ -91,11 +95,20 @@ class Recorder(Node):
                 threading.Timer(self.drain_s, stop.set).start()
 
     def discover(self):
-        """Subscribe to topics whose type has appeared in the graph."""
+        """Subscribe to topics whose type has appeared in the graph (subscribe_last last)."""
         if not self.waiting:
             return
         types = dict(self.get_topic_names_and_types())
-        for topic in sorted(self.waiting):
+        if time.monotonic() - self.t_start > self.p["type_timeout_s"]:
+            unknown = sorted(t for t in self.waiting if not types.get(t))
+            if unknown:
+                self.get_logger().warning(f"no publisher (type unknown) for "
+                                          f"{', '.join(unknown)}; not recorded")
+                self.waiting.difference_update(unknown)
+        last = set(self.p["subscribe_last"]) - {""}
+        for topic in sorted(self.waiting, key=lambda t: (t in last, t)):
+            if topic in last and any(t not in last for t in self.waiting):
+                continue                       # the others first (see subscribe_last)
             if topic in types and types[topic]:
                 type_name = types[topic][0]
                 try:
@@ -114,10 +127,6 @@ class Recorder(Node):
                                          reliable(self.p["queue_depth"]), raw=True)
                 self.waiting.discard(topic)
                 self.get_logger().info(f"recording {topic} [{type_name}]")
-        if self.waiting and time.monotonic() - self.t_start > self.p["type_timeout_s"]:
-            self.get_logger().warning(f"no publisher (type unknown) for "
-                                      f"{', '.join(sorted(self.waiting))}; not recorded")
-            self.waiting.clear()
 
     def _write_loop(self):
         while True:
