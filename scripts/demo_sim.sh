@@ -40,6 +40,10 @@ DELAY=0.01; [[ $MODE == realtime ]] && DELAY=0.0
 # has no motor inertia, and its K_d damping on the 0.0067 kg m^2 wrist is unstable with >= 2 ms
 # of command delay (measured). A real Panda's rotor inertia (0.1 kg m^2, MuJoCo Menagerie's
 # value) makes it stable up to at least 8 ms; lockstep keeps the paper's plant.
+# lockstep waits are free (sim time stands still): the controller waits up to 5 s for a frame's
+# measurement (a cold vision pipeline took > 1 s on CI), the bridge up to 10 s for a command,
+# so that every joint state is answered by the controller (seen: the bridge's 1 s timeout
+# fired first on the very first frame and 16 steps went without a command)
 ARMATURE="[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"
 [[ $MODE == realtime ]] && ARMATURE="[0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1]"
 TOPICS="['/joint_states','/effort_controller/commands','/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/scalars','/clhbvs/reference','/ground_truth/camera_pose','/ground_truth/tag_corners','/clock']"
@@ -48,10 +52,11 @@ start=$(date +%s.%N)
 start_node "$OUT/logs/feature_node.log" feature_node --ros-args --params-file "$CFG/features.yaml"
 start_node "$OUT/logs/homography_node.log" homography_node --ros-args --params-file "$CFG/homography.yaml"
 start_node "$OUT/logs/controller_node.log" controller_node --ros-args --params-file "$CFG/controller.yaml" \
-  -p "kappa:=$KAPPA" -p "vision_delay_s:=$DELAY" -p switch_ramp_s:=0.5
+  -p "kappa:=$KAPPA" -p "vision_delay_s:=$DELAY" -p switch_ramp_s:=0.5 \
+  -p vision_wait_timeout_s:=5.0
 start_node "$OUT/logs/sim_bridge.log" sim_bridge --ros-args --params-file "$CFG/sim_bridge.yaml" \
   -p "mode:=$MODE" -p wait_for_subscribers:=2 -p wait_in_realtime:=true \
-  -p "joint_armature:=$ARMATURE" \
+  -p "joint_armature:=$ARMATURE" -p lockstep_timeout_s:=10.0 \
   -p "wait_for_publishers:=['/homography/points','/features/corners','/clhbvs/scalars']"
 STOP=$(python -c "print(float('$DURATION'))")
 if ! "$CLHBVS_LIB/recorder" --ros-args -p "output:=$OUT/bag" -p "topics:=$TOPICS" \
