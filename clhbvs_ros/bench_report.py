@@ -183,8 +183,7 @@ def section_vision(rep, sc, smoke, frames, visp):
             "; ".join(peers), mine[0] <= 3.0)
     rep.add("vision", "tag corner error vs ground truth (mean)", f"{mine[1]:.3f} px",
             "<= 0.05 px", "(peers in the row above)", mine[1] <= 0.05)
-    rot, alpha = rotation_accuracy(sc, frames)
-    rot0, alpha0 = rotation_accuracy(sc, frames, known_normal=False)
+    (rot, alpha), (rot0, alpha0) = rotation_accuracy(sc, frames)
     rep.add("vision", f"R_tilde from detected corners vs truth over {len(rot)} frames "
             "(reference normal held fixed, homography_node's default)",
             f"median {np.median(rot):.2e}, max {np.max(rot):.2e} rad", "<= 1e-3 rad",
@@ -205,12 +204,13 @@ def section_vision(rep, sc, smoke, frames, visp):
             f"{_pct(default, 99):.1f} ms", _pct(shm, 50) <= 5.0)
 
 
-def rotation_accuracy(sc, frames, known_normal=True):
+def rotation_accuracy(sc, frames):
     """R_tilde and alpha_1 errors from the node's detector on rendered frames.
 
     Each frame is compared with the taught reference file of the pose it is near
-    (config/reference_pose_<k>.yaml), as homography_node does: with ``known_normal`` the
-    file's plane normal is held fixed (its default), else the plain decomposition.
+    (config/reference_pose_<k>.yaml), as homography_node does. Returns
+    ``((rot, alpha), (rot0, alpha0))``: with the file's plane normal held fixed (the
+    node's default) and with the plain decomposition, from one detection per frame.
     """
     from .core import homography as hg
     from .paths import config_path
@@ -218,17 +218,18 @@ def rotation_accuracy(sc, frames, known_normal=True):
     from .vision.tag_features import TagFeatureExtractor
     ext = TagFeatureExtractor()
     refs = {k: load_reference(config_path(f"reference_pose_{k}.yaml")) for k in (1, 2, 3)}
-    rot, alpha = [], []
+    errors = {True: ([], []), False: ([], [])}
     fi = sc.feature_index
     for f in frames:
         ref = refs[f["reference"]]
         p = ext.extract(f["gray"], sc.K)
-        res = hg.compute(p, ref.pixels, sc.K, n_prior=ref.normal,
-                         n_known=ref.normal if known_normal else None)
         R_true = f["c_R_b"] @ f["ref_c_R_b"].T
-        rot.append(_angle(res.R @ R_true.T))
-        alpha.append(abs(res.alpha[fi] - f["ref_z"][fi] / f["z"][fi]))
-    return np.array(rot), np.array(alpha)
+        for known, (rot, alpha) in errors.items():
+            res = hg.compute(p, ref.pixels, sc.K, n_prior=ref.normal,
+                             n_known=ref.normal if known else None)
+            rot.append(_angle(res.R @ R_true.T))
+            alpha.append(abs(res.alpha[fi] - f["ref_z"][fi] / f["z"][fi]))
+    return tuple(tuple(np.array(v) for v in errors[k]) for k in (True, False))
 
 
 # -- ROS ----------------------------------------------------------------------------------

@@ -20,8 +20,10 @@ import numpy as np
 
 _LIB = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "install",
                     "clhbvs_ros", "lib", "clhbvs_ros")
-_ECHO = """
+_ECHO_TEMPLATE = """
 import rclpy, signal
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -33,16 +35,16 @@ def cb(m):
     out.data = [0.0] * 7
     pub.publish(out)
 n.create_subscription(JointState, '/joint_states', cb, 10)
+ex = {executor}()
+ex.add_node(n)
 signal.signal(signal.SIGINT, lambda *a: rclpy.try_shutdown())
 while rclpy.ok():
-    rclpy.spin_once(n, timeout_sec=0.1)
+    ex.spin_once(timeout_sec=0.1)
 """
-
-#: The same echo spun by rclpy's EventsExecutor (the controller's default executor).
-_ECHO_EVENTS = _ECHO.replace(
-    "signal.signal(", "from rclpy.experimental import EventsExecutor\n"
-    "ex = EventsExecutor()\nex.add_node(n)\nsignal.signal(").replace(
-    "rclpy.spin_once(n, timeout_sec=0.1)", "ex.spin_once(timeout_sec=0.1)")
+#: The peer: a bare rclpy echo node with rclpy's default executor ...
+_ECHO = _ECHO_TEMPLATE.format(executor="SingleThreadedExecutor")
+#: ... and with the EventsExecutor (the controller's default).
+_ECHO_EVENTS = _ECHO_TEMPLATE.format(executor="EventsExecutor")
 
 
 def _config(name):

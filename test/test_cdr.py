@@ -7,7 +7,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from clhbvs_ros.nodes.cdr import (CdrError, decode_names, float64_multiarray, is_little_endian,
-                                  parse_joint_state)
+                                  parse_joint_state, parse_stamp)
 
 
 def _joint_state(rng, n_names, frame_id, n_pos, n_vel, n_eff):
@@ -31,6 +31,7 @@ def test_parse_joint_state_matches_rclpy(frame_id):
         buf = serialize_message(m)
         sec, nsec, blob, pos, vel = parse_joint_state(buf)
         assert (sec, nsec) == (m.header.stamp.sec, m.header.stamp.nanosec)
+        assert parse_stamp(buf) == (sec, nsec)
         assert decode_names(blob, is_little_endian(buf)) == list(m.name)
         np.testing.assert_array_equal(pos, np.array(m.position))
         np.testing.assert_array_equal(vel, np.array(m.velocity))
@@ -52,6 +53,8 @@ def test_bad_buffers_raise_a_clear_error():
             parse_joint_state(buf[:cut])
     with pytest.raises(CdrError, match="encapsulation"):
         parse_joint_state(b"\x07\x07" + buf[2:])
+    with pytest.raises(CdrError, match="truncated"):
+        parse_stamp(buf[:8])
     bad = bytearray(buf)
     bad[24:28] = (10**6).to_bytes(4, "little")   # the name count (after "base\\0" + padding)
     with pytest.raises(CdrError):

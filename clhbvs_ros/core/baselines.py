@@ -75,7 +75,7 @@ class KinematicVS:
 
     def reset(self):
         """Forget the reference, the measurement and the joint reference."""
-        self.m_r = self.Z_r = None
+        self.m_r = self.Z_r = self.p_r = None
         self.twist = np.zeros(6)
         self.e_v = self.e_omega = None
         self.q_d = None

@@ -27,6 +27,40 @@ def _align(offset, n):
     return (offset + n - 1) & ~(n - 1)
 
 
+def _payload(buf):
+    """(endianness char for struct, payload after the encapsulation header) of ``buf``."""
+    buf = memoryview(buf)
+    if len(buf) < 4 or buf[0] != 0 or buf[1] not in (0, 1):
+        raise CdrError("not a CDR message (bad encapsulation header)")
+    return ("<" if buf[1] == 1 else ">"), buf[4:]
+
+
+def _float64_sequence(p, e, pos, what):
+    """Read a ``float64[]`` at payload offset ``pos``; return (read-only array, next offset).
+
+    ``what`` names the field in errors. Raises struct.error when the count is cut off.
+    """
+    pos = _align(pos, 4)
+    (count,) = struct.unpack_from(e + "I", p, pos)
+    if count > _MAX_COUNT:
+        raise CdrError(f"{what} count {count} is implausible")
+    pos += 4
+    if count:
+        pos = _align(pos, 8)
+    if pos + 8 * count > len(p):
+        raise CdrError(f"{what} runs past the end of the message")
+    return np.frombuffer(p, dtype=e + "f8", count=count, offset=pos), pos + 8 * count
+
+
+def parse_stamp(buf):
+    """(sec, nanosec) of a serialized message whose first field is a std_msgs/Header."""
+    e, p = _payload(buf)
+    try:
+        return struct.unpack_from(e + "iI", p, 0)
+    except struct.error:
+        raise CdrError("message is truncated") from None
+
+
 def parse_joint_state(buf):
     """Parse a serialized ``sensor_msgs/JointState``.
 
@@ -35,16 +69,10 @@ def parse_joint_state(buf):
     :func:`decode_names`), and float64 arrays (read-only views into ``buf``). Raises
     CdrError naming what is wrong.
     """
-    buf = memoryview(buf)
-    if len(buf) < 4 or buf[0] != 0 or buf[1] not in (0, 1):
-        raise CdrError("not a CDR message (bad encapsulation header)")
-    e = "<" if buf[1] == 1 else ">"
-    p = buf[4:]
-    n = len(p)
+    e, p = _payload(buf)
     try:
         sec, nanosec, flen = struct.unpack_from(e + "iII", p, 0)
-        pos = 12 + flen
-        pos = _align(pos, 4)
+        pos = _align(12 + flen, 4)
         names_start = pos
         (count,) = struct.unpack_from(e + "I", p, pos)
         if count > _MAX_COUNT:
@@ -54,25 +82,14 @@ def parse_joint_state(buf):
             pos = _align(pos, 4)
             (length,) = struct.unpack_from(e + "I", p, pos)
             pos += 4 + length
-        if pos > n:
+        if pos > len(p):
             raise CdrError("joint state names run past the end of the message")
         names_blob = bytes(p[names_start:pos])
-        arrays = []
-        for field in ("position", "velocity"):
-            pos = _align(pos, 4)
-            (count,) = struct.unpack_from(e + "I", p, pos)
-            if count > _MAX_COUNT:
-                raise CdrError(f"joint state {field} count {count} is implausible")
-            pos += 4
-            if count:
-                pos = _align(pos, 8)
-            if pos + 8 * count > n:
-                raise CdrError(f"joint state {field} runs past the end of the message")
-            arrays.append(np.frombuffer(p, dtype=e + "f8", count=count, offset=pos))
-            pos += 8 * count
+        position, pos = _float64_sequence(p, e, pos, "joint state position")
+        velocity, pos = _float64_sequence(p, e, pos, "joint state velocity")
     except struct.error:
         raise CdrError("joint state message is truncated") from None
-    return sec, nanosec, names_blob, arrays[0], arrays[1]
+    return sec, nanosec, names_blob, position, velocity
 
 
 def decode_names(names_blob, little_endian=True):
@@ -115,11 +132,7 @@ def parse_float64_multiarray(buf):
 
     The layout's dimensions are skipped. Raises CdrError naming what is wrong.
     """
-    buf = memoryview(buf)
-    if len(buf) < 4 or buf[0] != 0 or buf[1] not in (0, 1):
-        raise CdrError("not a CDR message (bad encapsulation header)")
-    e = "<" if buf[1] == 1 else ">"
-    p = buf[4:]
+    e, p = _payload(buf)
     try:
         (n_dims,) = struct.unpack_from(e + "I", p, 0)
         if n_dims > _MAX_COUNT:
@@ -129,17 +142,10 @@ def parse_float64_multiarray(buf):
             (length,) = struct.unpack_from(e + "I", p, pos)
             pos = _align(pos + 4 + length, 4) + 8
         pos = _align(pos, 4) + 4              # data_offset
-        (count,) = struct.unpack_from(e + "I", p, pos)
-        if count > _MAX_COUNT:
-            raise CdrError(f"data count {count} is implausible")
-        pos += 4
-        if count:
-            pos = _align(pos, 8)
-        if pos + 8 * count > len(p):
-            raise CdrError("data runs past the end of the message")
+        data, _ = _float64_sequence(p, e, pos, "data")
     except struct.error:
         raise CdrError("message is truncated") from None
-    return np.frombuffer(p, dtype=e + "f8", count=count, offset=pos)
+    return data
 
 
 def _string(s, offset):

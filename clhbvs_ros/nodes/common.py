@@ -117,13 +117,12 @@ def run(prog, factory, parameters, args=None, run_main=None):
         # The spin loop sees the flag within its 0.1 s timeout; the node is then shut
         # down from the main thread with no callback running.
         node = holder.get("node")
-        if node is not None:
-            node.stop_requested = True
-        drain = getattr(node, "drain_s", 0.0) if node is not None else 0.0
-        if drain > 0:           # keep taking messages that are on their way, then stop
-            threading.Timer(drain, stop.set).start()
-        else:
+        if node is None:
             stop.set()
+            return
+        node.stop_requested = True
+        # with drain_s: keep taking messages that are on their way, then stop
+        request_stop(node, getattr(node, "drain_s", 0.0))
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
     code = 0
@@ -158,6 +157,21 @@ def run(prog, factory, parameters, args=None, run_main=None):
             node.destroy_node()
         rclpy.try_shutdown()
     sys.exit(code)
+
+
+def request_stop(node, after_s=0.0):
+    """End run()'s spin loop for ``node`` (after ``after_s`` seconds); safe in a callback.
+
+    run() then shuts the node down from the main thread. A node not started by run()
+    gets rclpy.try_shutdown().
+    """
+    stop = getattr(node, "stop_event", None)
+    if stop is None:
+        rclpy.try_shutdown()
+    elif after_s > 0:
+        threading.Timer(after_s, stop.set).start()
+    else:
+        stop.set()
 
 
 def make_executor(kind="single_threaded"):

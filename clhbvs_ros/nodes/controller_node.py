@@ -29,7 +29,7 @@ from clhbvs_ros.core.joint_buffer import JointStateBuffer
 from clhbvs_ros.core.limits import DTAU_MAX, TAU_MAX, TorqueLimiter
 from clhbvs_ros.core.robot_model import CameraMount, RobotModel
 from clhbvs_ros.nodes.cdr import (CdrError, decode_names, float64_multiarray, is_little_endian,
-                                  parse_joint_state)
+                                  parse_joint_state, parse_stamp)
 from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run, stamp_ns, Throttle
 from clhbvs_ros.paths import resolve_config
 from clhbvs_ros.vision.reference import load_reference, ReferenceError
@@ -317,9 +317,9 @@ class ControllerNode(Node):
 
     @staticmethod
     def _raw_time(raw):
-        """Stamp [s] of a serialized JointState (header first); None when unreadable."""
+        """Stamp [s] of a serialized JointState (its header only); None when unreadable."""
         try:
-            sec, nanosec, *_ = parse_joint_state(raw)
+            sec, nanosec = parse_stamp(raw)
         except CdrError:
             return None
         return sec + 1e-9 * nanosec

@@ -19,7 +19,7 @@ import time
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from clhbvs_ros.nodes.common import ConfigError, declare, reliable, stamp_ns
+from clhbvs_ros.nodes.common import ConfigError, declare, reliable, request_stop, stamp_ns
 
 PARAMETERS = {
     "output": ("", "bag directory to create (must not exist)"),
@@ -90,9 +90,7 @@ class Recorder(Node):
         stop = self.p["stop_at_sim_time_s"]
         if stop >= 0 and self.sim_ns >= stop * 1e9 and not self.done.is_set():
             self.done.set()
-            stop = getattr(self, "stop_event", None)      # set by nodes.common.run
-            if stop is not None:
-                threading.Timer(self.drain_s, stop.set).start()
+            request_stop(self, self.drain_s)
 
     def discover(self):
         """Subscribe to topics whose type has appeared in the graph (subscribe_last last)."""

@@ -14,7 +14,8 @@ from geometry_msgs.msg import PolygonStamped
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, JointState
 
-from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run, stamp_ns
+from clhbvs_ros.nodes.common import (ConfigError, declare, reliable, request_stop, run,
+                                     stamp_ns)
 from clhbvs_ros.vision.reference import ReferencePose, tag_normal
 
 PARAMETERS = {
@@ -102,12 +103,7 @@ class TeachReference(Node):
 
     def stop(self):
         """Leave the spin loop (run() then shuts down from the main thread)."""
-        stop = getattr(self, "stop_event", None)          # set by nodes.common.run
-        if stop is not None:
-            stop.set()
-        else:
-            import rclpy
-            rclpy.try_shutdown()
+        request_stop(self)
 
     def on_shutdown(self):
         """Exit code for run()."""
