@@ -126,8 +126,14 @@ def test_recorder_writes_every_message_as_received_and_cuts_only_stray_bytes(
     positions = [deserialize_message(bytes(raw), JointState).position[0]
                  for _, _, raw in msgs["/rb/raw"]]
     assert sorted(positions) == [float(k) for k in range(600)]
-    # bag times: the sim time of /clock (0 .. 0.6 s), not the wall clock
+    # bag times: the sim time of /clock (0 .. 0.6 s), not the wall clock; each message
+    # has the time of the /clock message received before it (clock k, then the others of
+    # step k), also when both were taken in the same batch
     assert max(t for items in msgs.values() for t, _, _ in items) < 1e9
+    for topic in ("/rb/js", "/rb/raw"):
+        for t_ns, _, raw in msgs[topic]:
+            stamp = deserialize_message(bytes(raw), JointState).header.stamp
+            assert t_ns == stamp.sec * 10**9 + stamp.nanosec, topic
     closed = [line for line in rec.output().splitlines() if "closed" in line][-1]
     assert closed.endswith(f"(normalised: /rb/raw: {sent['/rb/raw']})"), closed
 

@@ -76,6 +76,12 @@ PARAMETERS = {
 class HomographyNode(Node):
     """Thin wrapper of :class:`~clhbvs_ros.core.homography.HomographyTracker`."""
 
+    #: rclpy's EventsExecutor, its C++ loop dispatching (nodes.common._spin): the
+    #: SingleThreadedExecutor rebuilt its wait set in Python for every message, about half
+    #: of this node's CPU at 30 frames/s (py-spy, bench.cpu)
+    executor_kind = "events"
+    spin_in_cpp = True
+
     def __init__(self):
         super().__init__("homography_node")
         p = declare(self, PARAMETERS)

@@ -1,21 +1,26 @@
 """recorder: record topics into a rosbag2 bag (MCAP, metadata version 9) with rosbags.
 
 There is no rosbag2 on PyPI or Debian; this node subscribes to each topic's serialized
-messages (rclpy raw subscriptions, reliable, deep queues, the EventsExecutor) and writes
-their CDR bytes as they arrive, every ``write_period_s`` in one batch. Only a message whose
+messages (rclpy raw subscriptions, reliable, deep queues) on a helper node that no executor
+spins: DDS keeps what arrives, and every ``write_period_s`` the node takes all of it, in
+order of reception, and writes the CDR bytes in one batch (no wake-up, no callback per
+message: at the demo's ~3,000 messages/s half the CPU of the EventsExecutor's per-message
+dispatch, ``python -m clhbvs_ros.bench.cpu --recorder-costs``). Only a message whose
 bytes are not exactly the canonical CDR that rosbags writes and reads back is normalised
 through the rosbags typestore (deserialise + serialise): the check
 (:mod:`clhbvs_ros.lib.cdr_layout`) walks the bytes' sequence counts and string lengths
 without decoding them; what it catches are stray trailing bytes, e.g. from publishers of
 ``rclpy.serialization.serialize_message`` output of messages with empty arrays. The bag
-timestamp is the latest /clock time (sim time) - or, when no node publishes /clock (a real
-robot), the wall time of reception. On SIGINT/SIGTERM or at ``stop_at_sim_time_s`` it
+timestamp is the sim time of the latest /clock message received before it (DDS's reception
+time stamps order them) - or, when no node publishes /clock (a real robot), the wall time
+of reception. On SIGINT/SIGTERM or at ``stop_at_sim_time_s`` it
 drains what has arrived and closes the bag, so nothing received is lost. Every
 ``flush_period_s`` the written data goes to disk in whole records: after a crash or SIGKILL,
 ``python -m clhbvs_ros.bag_recover BAG`` writes a readable copy of everything up to the last
 flush. Where ``ros2 bag record`` exists, it can be used instead (same topics).
 """
 
+import bisect
 import importlib
 import os
 import struct
@@ -37,7 +42,8 @@ PARAMETERS = {
                            "record until SIGINT/SIGTERM)"),
     "type_timeout_s": (30.0, "give up on topics whose type is unknown after this [s]"),
     "progress_period_s": (1.0, "print a progress line this often [s]; 0: never"),
-    "queue_depth": (2000, "subscription queue depth (reliable)"),
+    "queue_depth": (2000, "subscription queue depth (reliable): messages of one topic that "
+                    "may arrive between two takes (every write_period_s) without a loss"),
     "drain_s": (0.5, "after SIGINT/SIGTERM or the stop time, keep taking messages this long"),
     "subscribe_last": (["/joint_states"], "topics subscribed only after every other listed "
                        "topic (or once subscribe_last_wait_s has passed): sim_bridge starts "
@@ -50,8 +56,8 @@ PARAMETERS = {
     "flush_period_s": (1.0, "write the data received so far to disk this often [s, wall]: "
                        "after a crash or SIGKILL at most this much is lost (recover with "
                        "python -m clhbvs_ros.bag_recover BAG)"),
-    "write_period_s": (0.02, "write the messages received since the last write in one batch "
-                       "this often [s, wall]"),
+    "write_period_s": (0.02, "take the messages received since the last take and write them "
+                       "in one batch this often [s, wall]"),
 }
 
 #: builtin_interfaces/Time after the CDR encapsulation header, little / big endian
@@ -69,10 +75,9 @@ def _message_class(type_name):
 class Recorder(Node):
     """Subscribe, check, write in batches; see the module docstring."""
 
-    #: rclpy's EventsExecutor (nodes.common.run): at the demo's ~3,200 messages/s its
-    #: dispatch costs a quarter of the SingleThreadedExecutor's (bench.cpu)
+    #: the executor runs the timers only (the messages are taken by write_batch)
     executor_kind = "events"
-    spin_in_cpp = True                  # nodes.common._spin: many callbacks per Python call
+    spin_in_cpp = True                  # nodes.common._spin
 
     def __init__(self):
         super().__init__("recorder")
@@ -115,15 +120,19 @@ class Recorder(Node):
         self.clock_published = False
         self.clock_conn = None              # set when /clock is recorded
         self.use_wall_time = None           # decided at the first message
-        self.batch = []                     # (connection, bag time, bytes) since the last write
+        self.takers = []                    # (connection, subscription): taken by write_batch
         self.closed = False
         self.done = threading.Event()
         self.t_start = time.monotonic()
         self._bad_clock = False
+        # The recorded topics' subscriptions are on a node that is never spun: DDS holds
+        # what arrives (queue_depth per topic) until write_batch takes it.
+        self.taker = Node(f"{self.get_name()}_take", namespace=self.get_namespace(),
+                          context=self.context, use_global_arguments=False,
+                          enable_rosout=False, start_parameter_services=False)
         # one raw /clock subscription: the bag's time base, and recorded when listed
-        self.create_subscription(Clock, "/clock", self.on_clock,
-                                 reliable(max(100, p["queue_depth"]) if "/clock" in topics
-                                          else 100), raw=True)
+        self.clock_sub = self.taker.create_subscription(
+            Clock, "/clock", lambda _: None, reliable(max(100, p["queue_depth"])), raw=True)
         self.create_timer(0.05, self.discover)
         self.create_timer(p["write_period_s"], self.write_batch)
         self.create_timer(p["flush_period_s"], self.flush)
@@ -131,8 +140,8 @@ class Recorder(Node):
             self.create_timer(p["progress_period_s"], self.progress)
         self.discover()
 
-    def on_clock(self, data):
-        """Track sim time (from the raw bytes), record /clock if listed; stop at the stop time."""
+    def _sim_time(self, data):
+        """Sim time [ns] of a raw /clock message, or None (logged once) if it is not one."""
         try:
             sec, nanosec = _TIME[data[1]](data, 4)
         except (KeyError, IndexError, struct.error):
@@ -140,15 +149,8 @@ class Recorder(Node):
                 self._bad_clock = True
                 self.get_logger().error(f"/clock: message of {len(data)} bytes is not a CDR "
                                         f"rosgraph_msgs/Clock; sim time not taken from it")
-        else:
-            self.sim_ns = sec * 1_000_000_000 + nanosec
-            self.clock_seen = True
-        if self.clock_conn is not None:
-            self.batch.append((self.clock_conn, self.stamp(), data))
-        stop = self.p["stop_at_sim_time_s"]
-        if stop >= 0 and self.sim_ns >= stop * 1e9 and not self.done.is_set():
-            self.done.set()
-            request_stop(self, self.drain_s)
+            return None
+        return sec * 1_000_000_000 + nanosec
 
     def discover(self):
         """Subscribe to topics whose type has appeared in the graph (subscribe_last last)."""
@@ -198,22 +200,72 @@ class Recorder(Node):
                 if topic == "/clock":      # the time subscription records it
                     self.clock_conn = conn
                 else:
-                    self.create_subscription(
-                        cls, topic, lambda data, c=conn: self.batch.append(
-                            (c, self.stamp(), data)),
-                        reliable(self.p["queue_depth"]), raw=True)
+                    self.takers.append((conn, self.taker.create_subscription(
+                        cls, topic, lambda _: None, reliable(self.p["queue_depth"]),
+                        raw=True)))
                 self.waiting.discard(topic)
                 self.get_logger().info(f"recording {topic} [{type_name}]")
 
-    def stamp(self):
-        """Bag time of a message received now: sim time, or wall time without /clock."""
+    def _wall_time(self):
+        """Tell whether the bag's time base is the wall time (nothing publishes /clock)."""
         if self.use_wall_time is None:       # decided once: a bag has one time base
             self.use_wall_time = not (self.clock_seen or self.clock_published or
                                       self.count_publishers("/clock") > 0)
             self.get_logger().info("bag time: the wall time of reception (nothing publishes "
                                    "/clock)" if self.use_wall_time else
                                    "bag time: sim time (/clock)")
-        return time.time_ns() if self.use_wall_time else self.sim_ns
+        return self.use_wall_time
+
+    def take(self):
+        """Take every message DDS holds: [(connection, bag time [ns], bytes)], in order of
+        reception.
+
+        /clock is taken first: each other message gets the sim time of the latest /clock
+        message received before it (bag time), so that a message taken in the same batch as
+        a later /clock is not stamped with it.
+        """
+        clock = []
+        handle = self.clock_sub.handle
+        with handle:
+            got = handle.take_message(Clock, True)
+            while got is not None:
+                clock.append(got)
+                got = handle.take_message(Clock, True)
+        items = []
+        for conn, sub in self.takers:
+            handle, cls = sub.handle, sub.msg_type
+            with handle:
+                got = handle.take_message(cls, True)
+                while got is not None:
+                    items.append((got[1]["received_timestamp"], conn, got[0]))
+                    got = handle.take_message(cls, True)
+        if not (clock or items):
+            return []
+        # the clock's reception times and the sim time after each
+        sim_before = self.sim_ns
+        t_rx_clock, sim_after = [], []
+        for data, info in clock:
+            sim = self._sim_time(data)
+            if sim is not None:
+                self.clock_seen = True
+                self.sim_ns = sim
+            t_rx_clock.append(info["received_timestamp"])
+            sim_after.append(self.sim_ns)
+            if self.clock_conn is not None:
+                items.append((t_rx_clock[-1], self.clock_conn, data))
+        stop = self.p["stop_at_sim_time_s"]
+        if stop >= 0 and self.sim_ns >= stop * 1e9 and not self.done.is_set():
+            self.done.set()
+            request_stop(self, self.drain_s)
+        items.sort(key=_received)
+        if self._wall_time():
+            return [(conn, t_rx, data) for t_rx, conn, data in items]
+        out = []
+        for t_rx, conn, data in items:
+            # a /clock message: bisect_right counts it itself, so it gets its own time
+            k = bisect.bisect_right(t_rx_clock, t_rx)
+            out.append((conn, sim_after[k - 1] if k else sim_before, data))
+        return out
 
     def flush(self):
         """Put what was received so far on disk in whole records (see bag_recover)."""
@@ -235,8 +287,11 @@ class Recorder(Node):
                                         f"flush is only in memory")
 
     def write_batch(self):
-        """Write the messages received since the last call: as received, unless not canonical."""
-        items, self.batch = self.batch, []
+        """Take and write the messages received since the last call: as received, unless
+        not canonical."""
+        if self.closed:
+            return
+        items = self.take()
         if not items:
             return
         lengths, counts = self.lengths, self.counts
@@ -297,6 +352,15 @@ class Recorder(Node):
         norm = "" if not fixed else " (normalised: " + ", ".join(
             f"{t}: {c}" for t, c in sorted(self.normalised.items()) if c) + ")"
         print(f"[recorder] closed {self.p['output']}: {counts}{norm}", flush=True)
+
+    def destroy_node(self):
+        """Destroy the helper node with the subscriptions too."""
+        self.taker.destroy_node()
+        super().destroy_node()
+
+
+def _received(item):
+    return item[0]
 
 
 def _fast_mcap(storage):
