@@ -30,6 +30,7 @@ SETS=(
   --set feature_node.image_topic=camera/camera/color/image_raw
   --set feature_node.camera_info_topic=camera/camera/color/camera_info
   --set feature_node.features_topic=features/corners
+  --set feature_node.detection_window=true                       # 0.7x the detection time
   --set homography_node.features_topic=features/corners
   --set homography_node.camera_info_topic=camera/camera/color/camera_info
   --set homography_node.transform_topic=homography/transform

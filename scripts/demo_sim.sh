@@ -139,6 +139,11 @@ fi
 # grey feature_node would compute from rgb8, cv2's BT.601: the same corners, a third of the
 # bytes); --robot fr3 keeps the RealSense's rgb8
 ENCODING=(-p image_encoding:=mono8); [[ $ROBOT == fr3 ]] && ENCODING=()
+# realtime: feature_node detects in a window around the last tag (0.7x the detection time,
+# corners within 3e-4 px of the whole image's); lockstep searches every whole frame, so that
+# its table stays the paper reproduction's to the digit (also with --robot fr3, whose
+# parameter files, made for the real camera, have the window on)
+WINDOW=(-p detection_window:=false); [[ $MODE == realtime ]] && WINDOW=(-p detection_window:=true)
 ARMATURE="[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"
 [[ $MODE == realtime ]] && ARMATURE="[0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1]"
 TOPICS="['/joint_states','/effort_controller/commands','/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/scalars','/clhbvs/reference','/clhbvs/scene/corners','/clhbvs/scene/plane_normal','/clhbvs/scene/plane_offset','/clhbvs/markers','/ground_truth/camera_pose','/ground_truth/tag_corners','/ground_truth/scenario','/clock']"
@@ -149,7 +154,8 @@ if [[ $ROBOT == fr3 ]]; then   # franka_ros2's and realsense2_camera's names (co
 fi
 start=$(date +%s.%N)
 echo "demo_sim: $CONTROLLER-HBVS on $ROBOT ($PLANT plant), scenario $NAME, $DURATION s sim, $MODE, ROS_DOMAIN_ID=$ROS_DOMAIN_ID, discovery $ROS_AUTOMATIC_DISCOVERY_RANGE -> $OUT"
-start_node "$OUT/logs/feature_node.log" feature_node --ros-args --params-file "$PARAMS/feature_node.yaml"
+start_node "$OUT/logs/feature_node.log" feature_node --ros-args --params-file "$PARAMS/feature_node.yaml" \
+  "${WINDOW[@]}"
 start_node "$OUT/logs/homography_node.log" homography_node --ros-args --params-file "$PARAMS/homography_node.yaml"
 start_node "$OUT/logs/controller_node.log" controller_node --ros-args --params-file "$PARAMS/controller_node.yaml" \
   "${KAPPA[@]}" "${SILENCE[@]}" "${FRICTION[@]}" -p "vision_delay_s:=$DELAY" -p switch_ramp_s:=0.5 \

@@ -133,6 +133,32 @@ def bench_detection(n=40, frames=None):
     return results, n
 
 
+def bench_window(frames=None, n=40, shift_px=6):
+    """feature_node's detection window against the whole image, on rendered frames.
+
+    Each frame is detected in the whole image, then in the window that the previous frame's
+    corners give - the frame's own corners moved by ``shift_px`` (the tag's motion between
+    frames). Returns ``(whole ms p50, window ms p50, max corner difference px, frames
+    detected in the window, n)``.
+    """
+    from clhbvs_ros.vision.tag_features import TagFeatureExtractor
+    if frames is None:
+        frames = render_frames(n)
+    whole, window = TagFeatureExtractor(window=False), TagFeatureExtractor(window=True)
+    t_whole, t_window, diff = [], [], 0.0
+    for f in frames:
+        t0 = time.perf_counter()
+        c = whole.extract(f["gray"])
+        t_whole.append(time.perf_counter() - t0)
+        window.last_corners, window._windowed = c + shift_px, 0
+        t0 = time.perf_counter()
+        cw = window.extract(f["gray"])
+        t_window.append(time.perf_counter() - t0)
+        diff = max(diff, float(np.abs(cw - c).max()))
+    return (float(np.median(t_whole) * 1e3), float(np.median(t_window) * 1e3), diff,
+            window.counts["window"], len(frames))
+
+
 def _bridge(mode, log):
     exe = os.environ.get("CLHBVS_SIM_BRIDGE", os.path.join(_LIB, "sim_bridge"))
     return subprocess.Popen([exe, "--ros-args", "-p", f"mode:={mode}"], stdout=log,
@@ -193,6 +219,10 @@ def main(argv=None):
     for name, (ms, err, found, _) in det.items():
         print(f"tag detection, {name}: {ms:.2f} ms/frame, mean corner error {err:.3f} px, "
               f"found in {found}/{n} rendered frames")
+    whole, win, diff, in_window, n = bench_window()
+    print(f"feature_node's detection window: {win:.2f} ms/frame vs {whole:.2f} in the whole "
+          f"image ({win / whole:.2f}x), corners within {diff:.1e} px of the whole image's, "
+          f"{in_window}/{n} frames found in the window (tag moved 6 px)")
     free = _measure("freerun", args.seconds, answer=False)
     if free is None:
         print("free-run: no joint states received")

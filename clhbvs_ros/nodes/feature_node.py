@@ -31,6 +31,15 @@ PARAMETERS = {
     "tag_id": (0, "id of the tag whose corners are Q1..Q4"),
     "border_margin_px": (2.0, "reject tags with a corner closer than this to the border [px]"),
     "max_hamming": (0, "reject detections with more corrected bits (partly hidden tags)"),
+    "detection_window": (False, "detect in a window around the previous frame's tag first "
+                         "(the whole image when it is not found there, and every "
+                         "full_frame_every-th frame): corners within 3e-4 px of the whole "
+                         "image's in 0.7x the time (off by default: lockstep reproduces "
+                         "Table II to the digit; demo_sim.sh --realtime and config/fr3 turn "
+                         "it on)"),
+    "full_frame_every": (30, "with detection_window: detect in the whole image at least "
+                         "every this many frames (a second tag with the same id is then "
+                         "reported) [frames]"),
     "undistort": (True, "undistort corners with the CameraInfo's D (into the image of K)"),
     "info_timeout_s": (0.5, "drop an image whose CameraInfo has not come after this [s]"),
     "image_topic": ("/camera/color/image_raw", "input images"),
@@ -63,10 +72,15 @@ class FeatureNode(Node):
         self.p = p
         try:
             self.extractor = TagFeatureExtractor(p["tag_family"], p["tag_id"],
-                                                 p["border_margin_px"], p["max_hamming"])
+                                                 p["border_margin_px"], p["max_hamming"],
+                                                 p["detection_window"],
+                                                 p["full_frame_every"])
         except ValueError:
             raise ConfigError(f"parameter tag_family = {p['tag_family']!r} is not an AprilTag "
                               f"family (e.g. tag36h11, tag25h9, tag16h5)") from None
+        if not p["full_frame_every"] >= 1:
+            raise ConfigError(f"parameter full_frame_every = {p['full_frame_every']}: must be "
+                              f">= 1")
         if not p["info_timeout_s"] > 0:
             raise ConfigError(f"parameter info_timeout_s = {p['info_timeout_s']}: must be > 0")
         self.pub = self.create_publisher(PolygonStamped, p["features_topic"], reliable(10))
@@ -154,6 +168,13 @@ class FeatureNode(Node):
         self.proc_ms.append((time.perf_counter() - t0) * 1e3)
         if len(self.proc_ms) > 1000:
             del self.proc_ms[:500]
+
+    def on_shutdown(self):
+        """One line: frames with the tag, where they were found, the processing time."""
+        c = self.extractor.counts
+        ms = f", processing p50 {float(np.median(self.proc_ms)):.2f} ms" if self.proc_ms else ""
+        print(f"[feature_node] {self.processed} frames with the tag; detections in the "
+              f"window {c['window']}, in the whole image {c['full']}{ms}", flush=True)
 
     # -- debug image (off by default) ------------------------------------------------------
     def _setup_debug(self, p):

@@ -60,10 +60,20 @@ class TagFeatureExtractor:
     max_hamming : reject detections with more corrected bits than this. A tag cut by the
         image border can still decode with a corrected bit, with its corners pulled inside
         the image by pixels (measured: 15 px); 0 rejects those.
+    window : detect in a window around the previous frame's corners first (see
+        :meth:`window_for`): the whole image only when the tag is not found there, its
+        corners come within WINDOW_INNER_PX of the window's edge, or every
+        ``full_frame_every``-th frame (a second tag with the same id is still reported).
+        The library's threshold tiles are 4 px and its quads local, so the window (aligned
+        to 4 px) gives the whole image's corners (measured on rendered frames: within
+        3e-5 px, ``python -m clhbvs_ros.bench.bridge``) in about half the time.
+    full_frame_every : with ``window``, detect in the whole image at least this often
+        [frames].
 
     """
 
-    def __init__(self, family="tag36h11", tag_id=0, border_margin_px=2.0, max_hamming=0):
+    def __init__(self, family="tag36h11", tag_id=0, border_margin_px=2.0, max_hamming=0,
+                 window=False, full_frame_every=30):
         import apriltag
         try:
             self.detector = apriltag.apriltag(family)
@@ -73,6 +83,52 @@ class TagFeatureExtractor:
         self.tag_id = int(tag_id)
         self.border_margin_px = float(border_margin_px)
         self.max_hamming = int(max_hamming)
+        self.window = bool(window)
+        self.full_frame_every = max(1, int(full_frame_every))
+        self.last_corners = None        # the previous frame's corners (distorted) [px]
+        self._windowed = 0              # frames detected in a window since the last full one
+        self.counts = {"window": 0, "full": 0}
+
+    def window_for(self, shape):
+        """Return the window (x0, y0, x1, y1) [px] to detect in, or None: the whole image.
+
+        The previous corners' bounding box grown by half its size (at least
+        WINDOW_MARGIN_PX) on each side - the tag's motion between frames - with edges on
+        multiples of 4 px (the library's threshold tiles), clipped to the image.
+        """
+        if not self.window or self.last_corners is None or \
+                self._windowed + 1 >= self.full_frame_every:
+            return None
+        h, w = shape[:2]
+        lo, hi = self.last_corners.min(axis=0), self.last_corners.max(axis=0)
+        m = max(WINDOW_MARGIN_PX, 0.5 * float(np.max(hi - lo)))
+        x0, y0 = (max(0, int((v - m) // 4) * 4) for v in lo)
+        x1 = min(w, int(-((-(hi[0] + m)) // 4)) * 4)
+        y1 = min(h, int(-((-(hi[1] + m)) // 4)) * 4)
+        if (x1 - x0) * (y1 - y0) > 0.8 * w * h or x1 - x0 < MIN_IMAGE_SIDE_PX or \
+                y1 - y0 < MIN_IMAGE_SIDE_PX:
+            return None
+        return x0, y0, x1, y1
+
+    def _detect_in_window(self, gray, box):
+        """Return the tag's corners found in window ``box`` (image coordinates), or None.
+
+        None (then the whole image is searched): not found, not unique, too many corrected
+        bits, or too close to an edge of the window that is not the image's.
+        """
+        x0, y0, x1, y1 = box
+        h, w = gray.shape[:2]
+        mine = [d for d in self.detector.detect(np.ascontiguousarray(gray[y0:y1, x0:x1]))
+                if int(d["id"]) == self.tag_id]
+        if len(mine) != 1 or int(mine[0]["hamming"]) > self.max_hamming:
+            return None
+        corners = np.asarray(mine[0]["lb-rb-rt-lt"], dtype=float) + (x0, y0)
+        lo, hi = corners.min(axis=0), corners.max(axis=0)
+        m = WINDOW_INNER_PX
+        if (x0 > 0 and lo[0] < x0 + m) or (y0 > 0 and lo[1] < y0 + m) or \
+                (x1 < w and hi[0] > x1 - m) or (y1 < h and hi[1] > y1 - m):
+            return None
+        return corners
 
     def extract(self, gray, K=None, D=None):
         """Return the (4, 2) corners Q1..Q4 of the tag in ``gray`` [px].
@@ -87,6 +143,30 @@ class TagFeatureExtractor:
                                f"{MIN_IMAGE_SIDE_PX} px each side)")
         if D is not None:
             D = check_distortion(D)
+        box = self.window_for(gray.shape)
+        self.last_corners = None            # set again when this frame's tag is accepted
+        corners = None if box is None else self._detect_in_window(gray, box)
+        if corners is not None:
+            self._windowed += 1
+            self.counts["window"] += 1
+        else:
+            self._windowed = 0
+            self.counts["full"] += 1
+            corners = self._detect_full(gray)
+        corners = corners - 0.5
+        m = self.border_margin_px
+        if np.any(corners < m) or np.any(corners[:, 0] > w - 1 - m) or \
+                np.any(corners[:, 1] > h - 1 - m):
+            raise FeatureError(f"tag {self.tag_id} is partially outside the image "
+                               f"(corners {np.round(corners, 1).tolist()})")
+        self.last_corners = corners
+        if K is not None and D is not None and np.any(np.asarray(D) != 0.0):
+            K = check_intrinsics(K)
+            corners = undistort_corners(corners, K, D)
+        return corners
+
+    def _detect_full(self, gray):
+        """Return the tag's corners in the whole image (the library's +0.5 convention)."""
         found = self.detector.detect(gray)
         mine = [d for d in found if int(d["id"]) == self.tag_id]
         if not found:
@@ -100,21 +180,17 @@ class TagFeatureExtractor:
             raise FeatureError(f"tag {self.tag_id} decoded with {int(mine[0]['hamming'])} "
                                f"corrected bit(s) (max_hamming {self.max_hamming}): partly "
                                f"hidden or outside the image")
-        corners = np.asarray(mine[0]["lb-rb-rt-lt"], dtype=float) - 0.5
-        m = self.border_margin_px
-        if np.any(corners < m) or np.any(corners[:, 0] > w - 1 - m) or \
-                np.any(corners[:, 1] > h - 1 - m):
-            raise FeatureError(f"tag {self.tag_id} is partially outside the image "
-                               f"(corners {np.round(corners, 1).tolist()})")
-        if K is not None and D is not None and np.any(np.asarray(D) != 0.0):
-            K = check_intrinsics(K)
-            corners = undistort_corners(corners, K, D)
-        return corners
+        return np.asarray(mine[0]["lb-rb-rt-lt"], dtype=float)
 
 
 #: Smallest image side given to the detector [px] (a tag needs about 10 px, and the
 #: AprilTag library crashes on images 4 px high or less).
 MIN_IMAGE_SIDE_PX = 10
+#: Detection window: at least this margin around the previous corners [px] ...
+WINDOW_MARGIN_PX = 32
+#: ... and corners at least this far inside an edge of the window that is not the image's
+#: [px] (4 threshold tiles: the tiles at a window's edge see fewer neighbours)
+WINDOW_INNER_PX = 16
 
 #: Distortion vector lengths OpenCV's models take (plumb_bob 5, rational_polynomial 8, ...).
 _D_SIZES = (4, 5, 8, 12, 14)
