@@ -145,7 +145,8 @@ print(f'stop {3 * k}', flush=True)
 """
 
 #: A subscriber that does nothing with the messages of _STREAMS: argv[1] = the executor
-#: (single, events, events_cpp), argv[2] = seconds to run.
+#: (single, events, events_cpp) or take (no executor: every 20 ms, take what DDS holds, as
+#: the recorder does), argv[2] = seconds to run.
 _SINK = """
 import sys, time, rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -167,12 +168,19 @@ def cb(data):
 for t, c in (('/clock', Clock), ('/joint_states', JointState),
              ('/effort_controller/commands', Float64MultiArray)):
     n.create_subscription(c, t, cb, q, raw=True)
+subs = list(n.subscriptions)
 ex = SingleThreadedExecutor() if kind == 'single' else EventsExecutor()
-ex.add_node(n)
+if kind != 'take':
+    ex.add_node(n)
 never = Future()
 t0 = time.monotonic()
 while time.monotonic() - t0 < seconds:
-    if kind == 'events_cpp':
+    if kind == 'take':
+        time.sleep(0.02)
+        for s in subs:
+            while s.handle.take_message(s.msg_type, True) is not None:
+                got[0] += 1
+    elif kind == 'events_cpp':
         ex.spin_until_future_complete(never, timeout_sec=0.1)
     else:
         ex.spin_once(timeout_sec=0.1)
@@ -260,7 +268,8 @@ def recorder_costs(seconds=8.0, log=print):
     dispatch = {}
     for kind, label in (("single", "SingleThreadedExecutor, spin_once"),
                         ("events", "EventsExecutor, spin_once"),
-                        ("events_cpp", "EventsExecutor, C++ loop")):
+                        ("events_cpp", "EventsExecutor, C++ loop"),
+                        ("take", "no executor, all taken every 20 ms (the recorder)")):
         cpu_per_s, rate = _stream_cpu([sys.executable, "-c", _SINK, kind,
                                        f"{seconds + 15:g}"], seconds)
         dispatch[label] = {"cpu_per_s": cpu_per_s, "messages_per_s": rate}

@@ -196,11 +196,11 @@ class ControllerNode(Node):
         self._ser_scalars = JointStateSerializer(SCALARS, "", (len(SCALARS), 0, 0))
         self._stamp = (0, 0)                      # (sec, nanosec) of the joint state in work
         self._publishers_seen = 1
-        self.create_timer(0.01, self._check_deferred)
         # franka_ros2 applies the last command forever: a silent or stopped robot gets one
         # zero torque and no more commands (core.robot_watchdog)
         self.watchdog = RobotWatchdog(p["robot_silence_s"], p["robot_frozen_s"])
-        self.create_timer(0.01, self._check_robot)
+        # one 100 Hz timer for both checks: each timer is a wake-up of the executor
+        self.create_timer(0.01, self._every_10_ms)
         self.create_timer(1.0, self._check_command_publishers)
         # every object of the start-up out of the garbage collector's way: its full
         # collections then do not walk rclpy, numpy and Pinocchio at 1 kHz (p99)
@@ -489,6 +489,11 @@ class ControllerNode(Node):
             self.rt.limiter.reset()
         if why:
             self.log.warning(f"zero torque published: {why}")
+
+    def _every_10_ms(self):
+        """Timer: a deferred tick whose measurement came or timed out, then the watchdog."""
+        self._check_deferred()
+        self._check_robot()
 
     def _check_robot(self):
         """Timer: a silent robot (no joint state for robot_silence_s) stops commanding."""

@@ -217,12 +217,11 @@ class Recorder(Node):
         return self.use_wall_time
 
     def take(self):
-        """Take every message DDS holds: [(connection, bag time [ns], bytes)], in order of
-        reception.
+        """Take every message DDS holds: [(connection, bag time [ns], bytes)].
 
-        /clock is taken first: each other message gets the sim time of the latest /clock
-        message received before it (bag time), so that a message taken in the same batch as
-        a later /clock is not stamped with it.
+        In order of reception. /clock is taken first: each other message gets the sim time
+        of the latest /clock message received before it (bag time), so that a message taken
+        in the same batch as a later /clock is not stamped with it.
         """
         clock = []
         handle = self.clock_sub.handle
@@ -287,8 +286,7 @@ class Recorder(Node):
                                         f"flush is only in memory")
 
     def write_batch(self):
-        """Take and write the messages received since the last call: as received, unless
-        not canonical."""
+        """Take and write the messages received since the last call (canonical: as received)."""
         if self.closed:
             return
         items = self.take()
