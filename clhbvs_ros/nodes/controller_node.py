@@ -559,6 +559,7 @@ class ControllerNode(Node):
         rt = self.rt
         tau = rt.tick(t, q, dq)
         t_sent = self._send(tau)
+        rt.law.publish_scene()                     # Remark 4 of a learned image: after it
         # time from the joint state's callback to the command's publish call [us] (the
         # call itself may return late: on a busy machine the receiver, woken by it, runs
         # first; see docs/benchmarks.md)

@@ -248,16 +248,31 @@ class SceneLaw(CLHBVSLaw):
         super().__init__(controller, references, feature_index)
         self.normals = normals
         self.scene = None
+        self.pending = []               # (measurement, b_x_hat, kinematics) learned this tick
 
     def learn(self, t, meas, kin_img, weight):
-        """Add the learning sample (runtime), then the Remark 4 scene of the same image."""
+        """Add the learning sample (runtime); its Remark 4 scene waits for publish_scene."""
         super().learn(t, meas, kin_img, weight)
-        if self.scene is None:
+        if self.scene is not None:
+            # b_x_hat as of now: the tick's step (30) replaces the array, never changes it
+            self.pending.append((meas, self.controller.x_hat, kin_img))
+
+    def publish_scene(self):
+        """Reconstruct and publish the scene of each image learned this tick (Remark 4).
+
+        An output only: the node calls it after the tick's command went out (on the ticks
+        that learn it took 0.1-0.5 ms, which would delay their command). The same values
+        as at learning time: b_x_hat as then, the memory unchanged by the step (after the
+        last of the tick's images, if two were learned in one tick: only the markers use it).
+        """
+        if not self.pending:
             return
         from builtin_interfaces.msg import Time
-        sec, nsec = divmod(int(round(meas.t * 1e9)), 10**9)
         c = self.controller
-        self.scene.on_measurement(Time(sec=sec, nanosec=nsec), meas.t, c.K,
-                                  np.asarray(meas.points)[:, :2], self.fi, c.x_hat, meas.R,
-                                  self.normals.get(meas.reference), c.mount, kin_img,
-                                  c.memory)
+        for meas, x_hat, kin_img in self.pending:
+            sec, nsec = divmod(int(round(meas.t * 1e9)), 10**9)
+            self.scene.on_measurement(Time(sec=sec, nanosec=nsec), meas.t, c.K,
+                                      np.asarray(meas.points)[:, :2], self.fi, x_hat, meas.R,
+                                      self.normals.get(meas.reference), c.mount, kin_img,
+                                      c.memory)
+        self.pending.clear()
