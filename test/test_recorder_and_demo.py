@@ -2,6 +2,7 @@
 
 import os
 import signal
+import struct
 import subprocess
 
 import numpy as np
@@ -219,3 +220,56 @@ def test_clean_shm_removes_only_unused_fast_dds_files(tmp_path):
         for path in (stale, held):
             if os.path.exists(path):
                 os.remove(path)
+
+
+def test_recorder_stamps_with_the_clock_received_before_even_across_its_takes():
+    """recorder.take against a fake DDS in which time passes with every take: a /clock
+    that arrives between the takes of one batch, together with the message after it, must
+    not leave that message stamped with the clock before (the topics are taken first and
+    the previous batch's /clock messages kept for the lookup)."""
+    import threading
+    from clhbvs_ros.nodes.recorder import Recorder
+
+    class Dds:
+        now = 0
+
+    class Handle:
+        def __init__(self, samples):
+            self.samples = list(samples)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def take_message(self, cls, raw):
+            Dds.now += 4                       # every take takes time
+            if self.samples and self.samples[0][0] <= Dds.now:
+                t_rx, data = self.samples.pop(0)
+                return data, {"received_timestamp": t_rx}
+            return None
+
+    class Sub:
+        def __init__(self, samples):
+            self.handle, self.msg_type = Handle(samples), None
+
+    class Conn:
+        id, topic = 1, "/js"
+
+    def clock_bytes(k):                        # CDR rosgraph_msgs/Clock of k ms
+        return b"\x00\x01\x00\x00" + struct.pack("<iI", 0, k * 1_000_000)
+    n = 300
+    rec = Recorder.__new__(Recorder)           # no ROS: only what take() reads
+    rec.takers = [(Conn(), Sub([(10 * k + 5, k) for k in range(n)]))]
+    rec.clock_sub = Sub([(10 * k + 3, clock_bytes(k)) for k in range(n)])
+    rec._prev_clock, rec._sim_before_prev, rec.sim_ns = ([], []), 0, 0
+    rec.clock_seen, rec.clock_conn, rec.use_wall_time, rec._bad_clock = False, None, False, False
+    rec.p, rec.done, rec.drain_s = {"stop_at_sim_time_s": -1.0}, threading.Event(), 0.0
+    got = []
+    while Dds.now < 10 * n + 20:
+        got += rec.take()
+        Dds.now += 7                           # the write period
+    assert [data for _, _, data in got] == list(range(n))
+    wrong = [(data, t) for _, t, data in got if t != data * 1_000_000]
+    assert not wrong, wrong[:5]

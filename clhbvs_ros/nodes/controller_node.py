@@ -492,8 +492,10 @@ class ControllerNode(Node):
 
     def _every_10_ms(self):
         """Timer: a deferred tick whose measurement came or timed out, then the watchdog."""
-        self._check_deferred()
-        self._check_robot()
+        try:
+            self._check_deferred()
+        finally:
+            self._check_robot()             # also when the deferred tick failed
 
     def _check_robot(self):
         """Timer: a silent robot (no joint state for robot_silence_s) stops commanding."""

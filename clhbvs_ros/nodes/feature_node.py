@@ -173,8 +173,9 @@ class FeatureNode(Node):
         """One line: frames with the tag, where they were found, the processing time."""
         c = self.extractor.counts
         ms = f", processing p50 {float(np.median(self.proc_ms)):.2f} ms" if self.proc_ms else ""
-        print(f"[feature_node] {self.processed} frames with the tag; detections in the "
-              f"window {c['window']}, in the whole image {c['full']}{ms}", flush=True)
+        print(f"[feature_node] {self.processed} frames with the tag; found in the detection "
+              f"window {c['window']}, searched in the whole image {c['full']}{ms}",
+              flush=True)
 
     # -- debug image (off by default) ------------------------------------------------------
     def _setup_debug(self, p):

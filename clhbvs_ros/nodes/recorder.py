@@ -121,6 +121,8 @@ class Recorder(Node):
         self.clock_conn = None              # set when /clock is recorded
         self.use_wall_time = None           # decided at the first message
         self.takers = []                    # (connection, subscription): taken by write_batch
+        self._prev_clock = ([], [])         # the previous batch's /clock: reception, sim [ns]
+        self._sim_before_prev = 0           # sim time before them [ns]
         self.closed = False
         self.done = threading.Event()
         self.t_start = time.monotonic()
@@ -219,43 +221,50 @@ class Recorder(Node):
     def take(self):
         """Take every message DDS holds: [(connection, bag time [ns], bytes)].
 
-        In order of reception. /clock is taken first: each other message gets the sim time
-        of the latest /clock message received before it (bag time), so that a message taken
-        in the same batch as a later /clock is not stamped with it.
+        In order of reception; each message gets the sim time of the latest /clock message
+        received before it (bag time). The topics are taken first, /clock last: every
+        /clock received before a taken message is then taken too, in this batch or, when it
+        came between the previous batch's two takes, in the previous one, whose /clock
+        messages are kept for the next batch's lookup.
         """
-        clock = []
-        handle = self.clock_sub.handle
-        with handle:
-            got = handle.take_message(Clock, True)
-            while got is not None:
-                clock.append(got)
-                got = handle.take_message(Clock, True)
         items = []
         for conn, sub in self.takers:
             handle, cls = sub.handle, sub.msg_type
             with handle:
                 got = handle.take_message(cls, True)
                 while got is not None:
-                    items.append((got[1]["received_timestamp"], conn, got[0]))
+                    items.append((_rx_ns(got[1]), conn, got[0]))
                     got = handle.take_message(cls, True)
-        if not (clock or items):
-            return []
-        # the clock's reception times and the sim time after each
-        sim_before = self.sim_ns
-        t_rx_clock, sim_after = [], []
-        for data, info in clock:
+        clock = []
+        handle = self.clock_sub.handle
+        with handle:
+            got = handle.take_message(Clock, True)
+            while got is not None:
+                clock.append((_rx_ns(got[1]), got[0]))
+                got = handle.take_message(Clock, True)
+        clock.sort(key=_received)
+        # the previous batch's /clock (reception time, sim time after it), then this one's
+        t_rx_clock, sim_after = self._prev_clock
+        sim_before = self._sim_before_prev
+        self._sim_before_prev = self.sim_ns
+        new_t, new_sim = [], []
+        for t_rx, data in clock:
             sim = self._sim_time(data)
             if sim is not None:
                 self.clock_seen = True
                 self.sim_ns = sim
-            t_rx_clock.append(info["received_timestamp"])
-            sim_after.append(self.sim_ns)
+            new_t.append(t_rx)
+            new_sim.append(self.sim_ns)
             if self.clock_conn is not None:
-                items.append((t_rx_clock[-1], self.clock_conn, data))
+                items.append((t_rx, self.clock_conn, data))
+        self._prev_clock = (new_t, new_sim)
+        t_rx_clock, sim_after = t_rx_clock + new_t, sim_after + new_sim
         stop = self.p["stop_at_sim_time_s"]
         if stop >= 0 and self.sim_ns >= stop * 1e9 and not self.done.is_set():
             self.done.set()
             request_stop(self, self.drain_s)
+        if not items:
+            return []
         items.sort(key=_received)
         if self._wall_time():
             return [(conn, t_rx, data) for t_rx, conn, data in items]
@@ -341,7 +350,10 @@ class Recorder(Node):
         """Write what has arrived, close the bag, print the counts."""
         if self.closed:
             return
-        self.write_batch()
+        try:
+            self.write_batch()
+        except Exception as exc:       # noqa: BLE001 - the bag must still be closed
+            self.get_logger().error(f"last batch not written: {type(exc).__name__}: {exc}")
         self.closed = True
         with self.writer_lock:
             self.writer.close()
@@ -359,6 +371,12 @@ class Recorder(Node):
 
 def _received(item):
     return item[0]
+
+
+def _rx_ns(info):
+    """Return the reception time [ns, wall] DDS gives a taken message (now if none)."""
+    t = info.get("received_timestamp") or 0
+    return t if t > 0 else time.time_ns()
 
 
 def _fast_mcap(storage):

@@ -254,25 +254,45 @@ class SceneLaw(CLHBVSLaw):
         """Add the learning sample (runtime); its Remark 4 scene waits for publish_scene."""
         super().learn(t, meas, kin_img, weight)
         if self.scene is not None:
-            # b_x_hat as of now: the tick's step (30) replaces the array, never changes it
-            self.pending.append((meas, self.controller.x_hat, kin_img))
+            # as of now: b_x_hat (the tick's step (30) replaces the array, never changes
+            # it) and what the scene reads of the memory (the step may drop window samples
+            # from Psi_e in place, or freeze it)
+            self.pending.append((meas, self.controller.x_hat, kin_img,
+                                 _MemoryAt(self.controller.memory)))
 
     def publish_scene(self):
         """Reconstruct and publish the scene of each image learned this tick (Remark 4).
 
         An output only: the node calls it after the tick's command went out (on the ticks
-        that learn it took 0.1-0.5 ms, which would delay their command). The same values
-        as at learning time: b_x_hat as then, the memory unchanged by the step (after the
-        last of the tick's images, if two were learned in one tick: only the markers use it).
+        that learn it took 0.1-0.5 ms, which would delay their command), with the values
+        of the learning moment (b_x_hat and the memory as then).
         """
         if not self.pending:
             return
         from builtin_interfaces.msg import Time
+        pending, self.pending = self.pending, []
         c = self.controller
-        for meas, x_hat, kin_img in self.pending:
+        for meas, x_hat, kin_img, memory in pending:
             sec, nsec = divmod(int(round(meas.t * 1e9)), 10**9)
             self.scene.on_measurement(Time(sec=sec, nanosec=nsec), meas.t, c.K,
                                       np.asarray(meas.points)[:, :2], self.fi, x_hat, meas.R,
                                       self.normals.get(meas.reference), c.mount, kin_img,
-                                      c.memory)
-        self.pending.clear()
+                                      memory)
+
+
+class _MemoryAt:
+    """What ScenePublisher.on_measurement reads of a learning memory, copied now.
+
+    ``ie`` (None for the paper's memory: learning_law.ie_reached then looks at ``frozen``,
+    ``lambda_min`` and ``rho``), ``scale`` and ``Psi_e``.
+    """
+
+    __slots__ = ("ie", "frozen", "lambda_min", "rho", "scale", "Psi_e")
+
+    def __init__(self, memory):
+        self.ie = getattr(memory, "ie", None)
+        self.frozen = memory.frozen
+        self.lambda_min = memory.lambda_min
+        self.rho = memory.rho
+        self.scale = getattr(memory, "scale", None)
+        self.Psi_e = np.array(memory.Psi_e, dtype=float)

@@ -66,7 +66,7 @@ class TagFeatureExtractor:
         ``full_frame_every``-th frame (a second tag with the same id is still reported).
         The library's threshold tiles are 4 px and its quads local, so the window (aligned
         to 4 px) gives the whole image's corners (measured on rendered frames: within
-        3e-5 px, ``python -m clhbvs_ros.bench.bridge``) in about half the time.
+        3e-4 px, ``python -m clhbvs_ros.bench.bridge``) in 0.7x the time.
     full_frame_every : with ``window``, detect in the whole image at least this often
         [frames].
 
