@@ -41,7 +41,7 @@ from std_msgs.msg import String
 from clhbvs_ros.core import homography as hg
 from clhbvs_ros.core.geometry import rotation_error
 from clhbvs_ros.nodes.common import (ConfigError, declare, reliable, ROBOT_PARAMETERS, run,
-                                     Throttle, TypeWatch)
+                                     Throttle, TypeWatch, unspun_node)
 from clhbvs_ros.lib.paths import resolve_config
 from clhbvs_ros.vision.reference import check_reference, load_reference, ReferenceError
 
@@ -159,10 +159,7 @@ class HomographyNode(Node):
         # A node that is never spun: DDS keeps the latest joint state (best effort, depth 1:
         # any publisher) with no Python callback per message; it is taken, raw, only when a
         # frame needs the prior (a spun subscription cost 0.36 CPU s per s at 1 kHz).
-        self.joint_state_reader = Node(f"{self.get_name()}_joint_states",
-                                       namespace=self.get_namespace(), context=self.context,
-                                       use_global_arguments=False, enable_rosout=False,
-                                       start_parameter_services=False)
+        self.joint_state_reader = unspun_node(self, "joint_states")
         sub = self.joint_state_reader.create_subscription(
             JointState, p["joint_states_topic"], lambda _: None,
             QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)

@@ -32,7 +32,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from clhbvs_ros.lib.cdr_layout import canonical_length
-from clhbvs_ros.nodes.common import ConfigError, declare, reliable, request_stop
+from clhbvs_ros.nodes.common import ConfigError, declare, reliable, request_stop, unspun_node
 
 PARAMETERS = {
     "output": ("", "bag directory to create (must not exist)"),
@@ -129,9 +129,7 @@ class Recorder(Node):
         self._bad_clock = False
         # The recorded topics' subscriptions are on a node that is never spun: DDS holds
         # what arrives (queue_depth per topic) until write_batch takes it.
-        self.taker = Node(f"{self.get_name()}_take", namespace=self.get_namespace(),
-                          context=self.context, use_global_arguments=False,
-                          enable_rosout=False, start_parameter_services=False)
+        self.taker = unspun_node(self, "take")
         # one raw /clock subscription: the bag's time base, and recorded when listed
         self.clock_sub = self.taker.create_subscription(
             Clock, "/clock", lambda _: None, reliable(max(100, p["queue_depth"])), raw=True)
@@ -227,22 +225,9 @@ class Recorder(Node):
         came between the previous batch's two takes, in the previous one, whose /clock
         messages are kept for the next batch's lookup.
         """
-        items = []
-        for conn, sub in self.takers:
-            handle, cls = sub.handle, sub.msg_type
-            with handle:
-                got = handle.take_message(cls, True)
-                while got is not None:
-                    items.append((_rx_ns(got[1]), conn, got[0]))
-                    got = handle.take_message(cls, True)
-        clock = []
-        handle = self.clock_sub.handle
-        with handle:
-            got = handle.take_message(Clock, True)
-            while got is not None:
-                clock.append((_rx_ns(got[1]), got[0]))
-                got = handle.take_message(Clock, True)
-        clock.sort(key=_received)
+        items = [(t_rx, conn, data) for conn, sub in self.takers
+                 for t_rx, data in _take_all(sub)]
+        clock = sorted(_take_all(self.clock_sub), key=_received)
         # the previous batch's /clock (reception time, sim time after it), then this one's
         t_rx_clock, sim_after = self._prev_clock
         sim_before = self._sim_before_prev
@@ -371,6 +356,18 @@ class Recorder(Node):
 
 def _received(item):
     return item[0]
+
+
+def _take_all(sub):
+    """[(reception time [ns], bytes)] of every message DDS holds for ``sub``, in take order."""
+    out = []
+    handle, cls = sub.handle, sub.msg_type
+    with handle:
+        got = handle.take_message(cls, True)
+        while got is not None:
+            out.append((_rx_ns(got[1]), got[0]))
+            got = handle.take_message(cls, True)
+    return out
 
 
 def _rx_ns(info):
