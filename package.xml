@@ -8,8 +8,8 @@
     IEEE TIE 2023) for a Franka Panda / FR3 with an eye-in-hand camera: a ROS-free core,
     an offline MuJoCo reproduction of the paper's simulation study, and ROS 2 nodes.
   </description>
-  <maintainer email="maintainers@clhbvs.invalid">clhbvs_ros maintainers</maintainer>
-  <license>BSD-3-Clause</license>
+  <maintainer email="maintainers@users.noreply.clhbvsros.example">clhbvs_ros maintainers</maintainer>
+  <license file="LICENSE">BSD-3-Clause</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -20,14 +20,19 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>pinocchio</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- Not in rosdep on every platform: pin (Pinocchio), mujoco, apriltag-python,
-       rosbags. scripts/setup_env.sh installs them from PyPI (scripts/requirements.txt). -->
+  <!-- rosdep pip keys: docs/install.md skips them in `rosdep install` and installs the
+       versions of scripts/constraints.txt into the workspace's virtual environment. -->
+  <exec_depend>python3-mujoco-pip</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- No rosdep key: apriltag-python (the AprilTag 3 detector) and dask[distributed]
+       (the sweep executable). docs/install.md installs them with pip. -->
 
-  <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
