@@ -42,7 +42,7 @@ else
     "$PY" -m venv "$VENV"
   fi
   say "installing pinned packages (first time: about a minute)"
-  pip_q() {  # pip, without the machine's notes about absent local index folders
+  pip_q() {  # pip, minus its warnings about configured file:// locations that do not exist
     "$VENV/bin/python" -m pip "$@" 2> >(grep -v "^WARNING: Location 'file://" >&2)
   }
   pip_q install -q --disable-pip-version-check --upgrade pip

@@ -1,4 +1,4 @@
-"""controller_node against hostile inputs (issues #12 and #17), each through ROS.
+"""controller_node against hostile inputs, each through ROS.
 
 Every test starts its own controller_node, feeds it with a fake robot (joint states,
 CameraInfo, measurements) and asserts the torque limits and the <= 1 N m step per 1 ms
@@ -54,7 +54,7 @@ def _x_hat(ros_node):
 
 
 def test_one_outlier_measurement_does_not_poison_the_estimate(ros_node, tmp_path):
-    """#12.1: alpha = 1e30, u = 1e30 px, u + 1e6 px, u + 300 px: rejected with a line;
+    """alpha = 1e30, u = 1e30 px, u + 1e6 px, u + 300 px: rejected with a line;
     x_hat stays put, the commands stay within the limits."""
     ctl = _controller(tmp_path, "-p", "K_p:=[0.01, 0.01, 60.0]")
     xs = _x_hat(ros_node)
@@ -78,7 +78,7 @@ def test_one_outlier_measurement_does_not_poison_the_estimate(ros_node, tmp_path
 
 
 def test_persisted_state_is_validated_on_load(tmp_path):
-    """#12.1: a persisted x_hat of 1e28 m (or a non-frozen, non-symmetric memory) is refused
+    """A persisted x_hat of 1e28 m (or a non-frozen, non-symmetric memory) is refused
     at start with one line naming the field."""
     state = tmp_path / "learned.yaml"
     for content, needle in (
@@ -97,8 +97,8 @@ def test_persisted_state_is_validated_on_load(tmp_path):
 
 
 def test_no_import_inside_the_callbacks():
-    """#12.3: the first measurement stalled the 1 kHz loop 228 ms on an import inside the
-    callback; every import of controller_node is at module level."""
+    """Every import of controller_node is at module level: an import inside a callback
+    stalls the 1 kHz loop (hundreds of ms) on the first measurement."""
     path = os.path.join(ROOT, "clhbvs_ros", "nodes", "controller_node.py")
     tree = ast.parse(open(path).read())
     inner = [f"{node.name}: line {sub.lineno}" for node in ast.walk(tree)
@@ -108,7 +108,7 @@ def test_no_import_inside_the_callbacks():
 
 
 def test_rate_limit_holds_per_message_after_a_bad_joint_state_hold(ros_node, tmp_path):
-    """#12.3: after a hold caused by bad joint states, the next good state stamped 10 ms
+    """After a hold caused by bad joint states, the next good state stamped 10 ms
     later moves the command by at most 1 N m."""
     ctl = _controller(tmp_path, "-p", "K_p:=[0.05, 0.05, 60.0]")
     try:
@@ -126,7 +126,7 @@ def test_rate_limit_holds_per_message_after_a_bad_joint_state_hold(ros_node, tmp
 
 
 def test_bad_joint_state_hold_damps_with_the_last_good_velocity(ros_node, tmp_path):
-    """#17.3: the hold of a bad joint state is -K_d dq of the last good state, not zero."""
+    """The hold of a bad joint state is -K_d dq of the last good state, not zero."""
     ctl = _controller(tmp_path)
     try:
         robot = _start(ros_node, ctl)
@@ -141,7 +141,7 @@ def test_bad_joint_state_hold_damps_with_the_last_good_velocity(ros_node, tmp_pa
 
 
 def test_a_single_outlier_stamp_moves_neither_schedule_nor_memory(ros_node, tmp_path):
-    """#12.4: a joint state stamped 0, one with a negative stamp and one 1e6 s ahead, among
+    """A joint state stamped 0, one with a negative stamp and one 1e6 s ahead, among
     wall-clock stamps: no reference switch, no freeze of the learning memory."""
     from std_msgs.msg import String
     refs = []
@@ -169,7 +169,7 @@ def test_a_single_outlier_stamp_moves_neither_schedule_nor_memory(ros_node, tmp_
 
 
 def test_vision_delay_with_a_frame_never_measured_does_not_stall(ros_node, tmp_path):
-    """#12.5: a frame announced by its CameraInfo but never measured: the joint states
+    """A frame announced by its CameraInfo but never measured: the joint states
     keep being answered after vision_wait_timeout_s, and the timeout is logged."""
     ctl = _controller(tmp_path, "-p", "vision_delay_s:=0.01", "-p",
                       "vision_wait_timeout_s:=0.3")
@@ -203,7 +203,7 @@ def test_vision_delay_with_a_frame_never_measured_does_not_stall(ros_node, tmp_p
 
 
 def test_a_dropped_frame_is_not_waited_for(ros_node, tmp_path):
-    """#17.9: a frame rejected in pairing (against another reference) leaves the wait
+    """A frame rejected in pairing (against another reference) leaves the wait
     list: the next joint state is answered at once, not after vision_wait_timeout_s."""
     ctl = _controller(tmp_path, "-p", "vision_delay_s:=0.01", "-p",
                       "vision_wait_timeout_s:=3.0")
@@ -228,7 +228,7 @@ def test_a_dropped_frame_is_not_waited_for(ros_node, tmp_path):
 
 
 def test_parameters_out_of_range_are_refused_at_start(tmp_path):
-    """#12.6: one line naming field and value, exit 2, for each."""
+    """One line naming field and value, exit 2, for each."""
     cases = (("tau_max:=[100.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]",
               "tau_max[0] = 100.0 exceeds the robot's limit 87 N m"),
              ("dtau_max:=[1e9, 1e3, 1e3, 1e3, 1e3, 1e3, 1e3]", "dtau_max[0] = 1000000000.0"),
@@ -247,7 +247,7 @@ def test_parameters_out_of_range_are_refused_at_start(tmp_path):
 
 
 def test_scalar_parameters_have_ros_ranges(ros_node, tmp_path):
-    """#12.6: the ranges are in the ParameterDescriptor (what ros2 param describe shows)."""
+    """The ranges are in the ParameterDescriptor (what ros2 param describe shows)."""
     from rcl_interfaces.srv import DescribeParameters
     ctl = _controller(tmp_path)
     try:
@@ -265,7 +265,7 @@ def test_scalar_parameters_have_ros_ranges(ros_node, tmp_path):
 
 
 def test_a_second_publisher_on_the_command_topic_is_logged(ros_node, tmp_path):
-    """#12.7 (controller side)."""
+    """controller_node names another publisher on its own command topic in its log."""
     from std_msgs.msg import Float64MultiArray
     ctl = _controller(tmp_path)
     try:
@@ -278,7 +278,7 @@ def test_a_second_publisher_on_the_command_topic_is_logged(ros_node, tmp_path):
 
 
 def test_duplicated_joint_names_are_rejected(ros_node, tmp_path):
-    """#12.8: the first copy used to win silently; now a hold with a clear line."""
+    """Duplicated joint names: a hold with a line naming the name, not the first copy."""
     ctl = _controller(tmp_path)
     try:
         robot = _start(ros_node, ctl)
@@ -294,8 +294,9 @@ def test_duplicated_joint_names_are_rejected(ros_node, tmp_path):
 
 
 def test_messages_name_what_is_wrong(ros_node, tmp_path):
-    """#12.15: "invalid CameraInfo: k[8]=2.0" (not "no CameraInfo yet"), holding against
-    another reference said, 3- and 1-point measurements rejected with a line."""
+    """A CameraInfo with k[8] = 2.0 is named ("invalid CameraInfo: k[8]=2.0", not "no
+    CameraInfo yet"), holding against another reference said, 3- and 1-point
+    measurements rejected with a line."""
     from sensor_msgs.msg import CameraInfo
     from clhbvs_ros.nodes.common import seconds_stamp
     ctl = _controller(tmp_path)
@@ -327,7 +328,7 @@ def test_messages_name_what_is_wrong(ros_node, tmp_path):
 
 
 def test_first_command_includes_gravity_when_the_controller_adds_it(ros_node, tmp_path):
-    """#17.10: with gravity_compensated_by_robot false the first command is g(q) - K_d dq
+    """With gravity_compensated_by_robot false the first command is g(q) - K_d dq
     (the rate limit starts from g(q)), not a 1 N m step from zero: the arm does not sag."""
     from clhbvs_ros.core.robot_model import RobotModel
     ctl = _controller(tmp_path, "-p", "gravity_compensated_by_robot:=false")

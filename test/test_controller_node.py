@@ -235,7 +235,7 @@ def _excite(robot, n, t0, every=10):
 
 
 def test_persistence_saves_and_restores_only_a_frozen_memory(ros_node, tmp_path):
-    """#17.8: the saved memory is what was learned (frozen) and is used after a restart;
+    """The saved memory is what was learned (frozen) and is used after a restart;
     an unfrozen memory is not saved (its sums would never expire)."""
     state = tmp_path / "learned.yaml"
     args = ("--params-file", os.path.join(CONFIG, "controller.yaml"), "-p",
@@ -310,7 +310,7 @@ def test_invalid_parameters_are_rejected_at_start(tmp_path):
 
 
 def test_start_with_vision_8_s_late_still_learns(ros_node, tmp_path):
-    """#17.1: the vision nodes start when the bridge and the controller are 8 s into the run
+    """The vision nodes start when the bridge and the controller are 8 s into the run
     (T_e would have passed if it counted from the first joint state): b_x is still learned
     to < 1 mm. Lockstep, so that the machine's load does not decide the outcome."""
     from geometry_msgs.msg import PointStamped

@@ -1,4 +1,4 @@
-"""controller_node publishes a tick's command before anything that is only an output (#15):
+"""controller_node publishes a tick's command before anything that is only an output:
 the Remark 4 scene of an image learned in that tick comes after the torque."""
 
 import numpy as np

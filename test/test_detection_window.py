@@ -1,4 +1,4 @@
-"""feature_node's detection window (vision.tag_features, #15): the corners of the whole
+"""feature_node's detection window (vision.tag_features): the corners of the whole
 image, and what the whole image reports, on rendered frames."""
 
 import os

@@ -385,3 +385,64 @@ def test_the_readme_is_short_and_starts_with_the_two_commands():
         assert command in first_screen, f"README.md's first screen lacks `{command}`"
     for script in ("scripts/demo_sim.sh", "scripts/test.sh"):
         assert os.path.isfile(os.path.join(ROOT, script)), script
+
+
+# -- wording: the product speaks of itself, not of its development ---------------------------
+#: (pattern, why) of development-log wording. A user cannot see the project's issue tracker
+#: or its history: a test docstring says what it checks, a figure states its command and
+#: machine, not how it changed or how loaded the machine was.
+DEVLOG_PATTERNS = [
+    (r"\bissues? ?#?\d+\b", "an issue number"),
+    (r"(?<![\w&/])#\d+(?:\.\d+)?(?!\w)", "an issue or item number (#NN)"),
+    (r"\bitems? \d+\b", "an item number"),
+    (r"\(was\b", "what a figure or behaviour was before"),
+    (r"\bused to \w[^.\n]{0,60}\bnow\b", "how the code changed"),
+    (r"before the changes below|main's controller|\bthe current main\b", "a development state"),
+    (r"load average (?:of |at |about |~)*\d", "a load average inside a figure"),
+    (r"shared with other jobs", "the machine's load inside a figure"),
+    (r"no ROS apt repository on its machines|absent local index folders",
+     "the project's own machines"),
+]
+WORDING_ROOTS = ("clhbvs_ros", "sim_bridge", "test", "docs", "scripts", "README.md")
+
+
+def devlog_problems(rel, text):
+    """Every development-log phrase of one file, ``path:line: 'match' (why)``."""
+    problems = []
+    for lineno, line in enumerate(text.splitlines(), 1):
+        line = re.sub(r"https?://\S+", "", line)        # links to upstream trackers are fine
+        for pattern, why in DEVLOG_PATTERNS:
+            for m in re.finditer(pattern, line, flags=re.I):
+                problems.append(f"{rel}:{lineno}: '{m.group(0)}' ({why})")
+    return problems
+
+
+def wording_files():
+    """Text files of WORDING_ROOTS (source, scripts, docs), this test file excepted."""
+    out = []
+    for root in WORDING_ROOTS:
+        path = os.path.join(ROOT, root)
+        paths = [path] if os.path.isfile(path) else \
+            [os.path.join(d, f) for d, _, fs in os.walk(path) for f in fs]
+        out += [p for p in paths if p.endswith((".py", ".md", ".sh", ".txt", ".yaml", ".xml"))
+                and "__pycache__" not in p and os.path.abspath(p) != os.path.abspath(__file__)]
+    return sorted(out)
+
+
+def test_no_development_log_wording_in_code_tests_or_docs():
+    files = wording_files()
+    assert len(files) > 100, len(files)
+    problems = [p for f in files
+                for p in devlog_problems(os.path.relpath(f, ROOT),
+                                         open(f, encoding="utf-8").read())]
+    assert not problems, "\n" + "\n".join(problems)
+
+
+def test_the_wording_check_finds_each_kind_and_spares_links_and_colours():
+    text = ("Fixed in issue #15 and issue 8.\n\"\"\"#17.1: frozen.\"\"\"\n# item 12: x\n"
+            "0.2 px (was: 0.4 px)\nThe first copy used to win; now a hold.\n"
+            "2 cores, load average 4.2\ncolor='#1f77b4', see "
+            "https://github.com/opencv/opencv-python/issues/1211 and docs#anchor-2\n")
+    got = devlog_problems("x.md", text)
+    assert [p.split(": ", 1)[0] for p in got] == [
+        "x.md:1", "x.md:1", "x.md:1", "x.md:2", "x.md:3", "x.md:4", "x.md:5", "x.md:6"], got

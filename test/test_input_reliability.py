@@ -94,8 +94,8 @@ def _info(stamp_ns, K, D=(0.0,) * 5):
 _SMALL = "too small for tag detection"
 _BAD_D = "CameraInfo D"
 FEATURE_CASES = [
-    # (image (None: the tag image), D, what the node must say) - item 2: the AprilTag
-    # library crashes on images <= 4 px high; item 11: distortion that cannot undistort
+    # (image (None: the tag image), D, what the node must say): the AprilTag
+    # library crashes on images <= 4 px high; distortion that cannot undistort
     (np.zeros((1, 1), np.uint8), None, _SMALL),
     (np.zeros((4, 4), np.uint8), None, _SMALL),
     (np.zeros((1, 640), np.uint8), None, _SMALL),
@@ -113,7 +113,7 @@ FEATURE_CASES = [
 
 
 def test_feature_node_tiny_images_and_bad_distortion(ros_node, tmp_path, tag_image):
-    """Items 2 and 11: each case gives an explicit empty frame and a named reason."""
+    """Each case gives an explicit empty frame and a named reason."""
     from geometry_msgs.msg import PolygonStamped
     from sensor_msgs.msg import CameraInfo, Image
     from ros_helpers import Proc
@@ -172,7 +172,7 @@ REFERENCE_CASES = [
 
 
 def test_homography_node_refuses_references_that_can_never_work(tmp_path):
-    """Item 16: each bad reference file: one line naming the file and field, exit 2."""
+    """Each bad reference file: one line naming the file and field, exit 2."""
     from ros_helpers import Proc
     for i, (pixels, normal, dup, needle) in enumerate(REFERENCE_CASES):
         files = [_ref_file(tmp_path, f"bad{i}.yaml", "pose1", pixels, normal)]
@@ -192,7 +192,7 @@ def test_homography_node_refuses_references_that_can_never_work(tmp_path):
 
 
 def test_homography_node_names_an_invalid_camera_info(ros_node, tmp_path):
-    """Item 15: features after an invalid CameraInfo: the reason is the bad K, not 'no
+    """Features after an invalid CameraInfo: the reason is the bad K, not 'no
     CameraInfo yet'; a good CameraInfo then gives measurements again."""
     from geometry_msgs.msg import Point32, PolygonStamped
     from sensor_msgs.msg import CameraInfo
@@ -279,7 +279,7 @@ SCENARIO_CASES = [
 
 
 def test_cli_refuses_scenarios_that_cannot_work(tmp_path, capsys):
-    """Item 12: one line naming the field and value, exit 2, before any simulation."""
+    """One line naming the field and value, exit 2, before any simulation."""
     from clhbvs_ros import simulate
     (tmp_path / "arm.urdf").write_text('<robot name="x"><link name="a"/></robot>')
     (tmp_path / "garbage.xml").write_text("not xml at all {")
@@ -297,7 +297,7 @@ def test_cli_refuses_scenarios_that_cannot_work(tmp_path, capsys):
 
 
 def test_cli_checks_output_paths_before_the_run(tmp_path, capsys):
-    """Item 13: a bad --metrics / --plot is refused at once (not after the whole run)."""
+    """A bad --metrics / --plot is refused at once (not after the whole run)."""
     import time
     from clhbvs_ros import simulate
     (tmp_path / "adir").mkdir()
@@ -324,7 +324,7 @@ def test_cli_checks_output_paths_before_the_run(tmp_path, capsys):
 
 
 def test_sim_bridge_refuses_scenarios_that_cannot_work(tmp_path):
-    """Item 12, the bridge side: a singular K and an out-of-limit q0 (the arm snapped at
+    """The bridge side: a singular K and an out-of-limit q0 (the arm snapped at
     the limit) are refused at start with one line, exit 2."""
     from ros_helpers import Proc
     cases = [SCENARIO_CASES[0], SCENARIO_CASES[3]]
@@ -344,7 +344,7 @@ def test_sim_bridge_refuses_scenarios_that_cannot_work(tmp_path):
 # -- recorder: SIGKILL, a topic that never appears, no /clock, unwritable output ----------
 def test_recorder_killed_bag_is_recovered_and_nothing_waits_for_a_missing_topic(
         ros_node, tmp_path):
-    """Item 10 (+ #13 item 6): recorder with an integer stop_at_sim_time_s, a listed topic
+    """Recorder with an integer stop_at_sim_time_s, a listed topic
     nobody publishes and no /clock; SIGKILLed mid-run, its bag is recovered with
     bag_recover up to the last flush, stamped with wall time."""
     import signal
@@ -397,7 +397,7 @@ def test_recorder_killed_bag_is_recovered_and_nothing_waits_for_a_missing_topic(
             stamps.append(t_ns)
     print(f"\nsent {sent} per topic; recovered {got}")
     assert got.get("/chatter") == sent and got.get("/joint_states") == sent, (got, sent)
-    # no /clock: the bag time is the wall time of reception (was 0 for every message)
+    # no /clock: the bag time is the wall time of reception, not 0 for every message
     assert min(stamps) >= wall0 - 1e9 and max(stamps) <= time.time_ns()
 
 
@@ -434,8 +434,8 @@ def _lockstep_client(ros_node, torque=None):
 
 
 def test_sim_bridge_renders_above_640x480_and_refuses_impossible_sizes(ros_node, tmp_path):
-    """Item 9: a 1280x960 camera renders in lockstep (was: buffer error blaming EGL, then a
-    hang after one joint state and SIGINT aborting); an image too large for the GL buffer
+    """A 1280x960 camera renders in lockstep (no buffer error, no hang after one joint
+    state, SIGINT exits cleanly); an image too large for the GL buffer
     is refused at start with one line naming camera.image_size, exit 2."""
     from sensor_msgs.msg import Image
     from ros_helpers import Proc
@@ -468,7 +468,7 @@ def test_sim_bridge_renders_above_640x480_and_refuses_impossible_sizes(ros_node,
 
 
 def test_sim_bridge_second_command_publisher_holds_and_names_them(ros_node, tmp_path):
-    """Item 7 (bridge) and 15 (a wrong-type publisher named at once): a second publisher of
+    """A second publisher of
     commands makes the bridge hold the arm, say so with both names, and keep stepping in
     lockstep; with one publisher left it applies commands again."""
     import subprocess
@@ -520,7 +520,7 @@ def test_sim_bridge_second_command_publisher_holds_and_names_them(ros_node, tmp_
         wrist = [abs(m.velocity[6]) for m in states[n1 + 100:]]
         print(f"\nwrist |dq| while two publish: max {max(wrist):.3f} rad/s over "
               f"{len(wrist)} steps ({n1 - n0} steps before it was noticed)")
-        assert max(wrist) < 0.5, max(wrist)     # held (was 14.7 rad/s)
+        assert max(wrist) < 0.5, max(wrist)     # held, not moving
         line = [ln for ln in bridge.output().splitlines() if "2 publishers" in ln][0]
         assert "/rogue_commander" in line and "/test_client" in line, line
         out = bridge.output()
@@ -581,7 +581,7 @@ TEACH_CASES = [
 
 
 def test_teach_reference_rejects_outliers_and_never_writes_a_bad_file(ros_node, tmp_path):
-    """Item 14: one poisoned frame (NaN, 2e29 px, 30 px off) is left out and the file is the
+    """One poisoned frame (NaN, 2e29 px, 30 px off) is left out and the file is the
     mean of the good ones; every unusable input exits 1 with its own reason and writes
     nothing. All cases run at once (one teach_reference per case, own topics)."""
     import time
@@ -640,7 +640,7 @@ def test_teach_reference_rejects_outliers_and_never_writes_a_bad_file(ros_node, 
 
 
 def test_vision_nodes_name_a_wrong_type_publisher(tmp_path):
-    """Item 15: a publisher of another type on an input topic (DDS never delivers its
+    """A publisher of another type on an input topic (DDS never delivers its
     messages) is named with its node - feature_node, homography_node, teach_reference."""
     import subprocess
     import sys

@@ -60,7 +60,7 @@ def test_regularised_inverse_lemma_1():
 
 
 def test_freeze_needs_interval_excitation():
-    """#17.1: at T_e a window without IE (lambda_min < rho) is not frozen; the memory keeps
+    """At T_e a window without IE (lambda_min < rho) is not frozen; the memory keeps
     sliding and freezes at the first time it is exciting."""
     mem = CompositeLearningMemory(tau_d=1.0, T_e=2.0, rho=1.0)
     flat = np.diag([10.0, 10.0, 0.0])                  # rank 2: one direction never seen
@@ -78,7 +78,7 @@ def test_freeze_needs_interval_excitation():
 
 
 def test_no_sample_after_the_freezing_time_enters_psi_e():
-    """#17.6: a sample captured after T_e (no tick in between, e.g. a hold) freezes first."""
+    """A sample captured after T_e (no tick in between, e.g. a hold) freezes first."""
     mem = CompositeLearningMemory(tau_d=5.0, T_e=1.0, rho=1.0)
     for k in range(100):
         mem.add(0.01 * k, np.eye(3) * 10.0, np.ones(3), 0.01)

@@ -70,7 +70,7 @@ def test_information_memory_is_the_fisher_information_and_solves_exactly():
 
 
 def test_memory_without_ie_keeps_collecting():
-    """Without IE at T_e the memory is not frozen (issue #17.1): it keeps sliding."""
+    """Without IE at T_e the memory is not frozen (no IE): it keeps sliding."""
     mem = InformationMemory(tau_d=1.0, T_e=0.5, rho=1e12)         # rho never reached
     c_R_b, c_t_b = poses(1)[0]
     p = np.append(project(K, c_R_b @ X + c_t_b), 1.0)

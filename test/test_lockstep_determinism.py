@@ -1,4 +1,4 @@
-"""Lockstep runs are bit-identical (#17.12): the short demo twice, every command compared."""
+"""Lockstep runs are bit-identical: the short demo twice, every command compared."""
 
 import os
 import subprocess

@@ -76,7 +76,7 @@ def servo(rt, t0, n, every=10, du=30.0, moving=True):
 
 
 def test_no_measurement_no_sample_before_a_valid_camera_info():
-    """#17.2: no sample, no control before a valid K; the reason names the bad field."""
+    """No sample, no control before a valid K; the reason names the bad field."""
     rt = make()
     assert not rt.camera_info([612.0, 0, 322, 0, 612, 234, 0, 0, 2.0], 640, 480)
     assert "invalid CameraInfo: k[8]=2.0" in texts(rt)
@@ -91,7 +91,7 @@ def test_no_measurement_no_sample_before_a_valid_camera_info():
 
 
 def test_t_e_counts_from_the_first_servoing_tick_and_needs_excitation():
-    """#17.1: vision 8 s late: T_e counts from the first servoing tick; a non-exciting
+    """Vision 8 s late: T_e counts from the first servoing tick; a non-exciting
     window is not frozen (warned), it freezes once lambda_min >= rho (logged)."""
     rt = make(T_e=0.5, tau_d=0.5)
     rt.camera_info(K, 640, 480)
@@ -109,7 +109,7 @@ def test_t_e_counts_from_the_first_servoing_tick_and_needs_excitation():
 
 
 def test_hold_on_a_bad_joint_state_damps_with_the_last_good_velocity():
-    """#17.3: not zero torque: -K_d dq of the last good state (ramped by the rate limit)."""
+    """Not zero torque: -K_d dq of the last good state (ramped by the rate limit)."""
     rt = make()
     rt.camera_info(K, 640, 480)
     dq = np.array([0.3, -0.2, 0.1, 0.2, -0.4, 0.5, 0.3])
@@ -123,7 +123,7 @@ def test_hold_on_a_bad_joint_state_damps_with_the_last_good_velocity():
 
 
 def test_non_finite_estimate_is_rolled_back():
-    """#17.4: one non-finite x_hat must not make every later tick NaN."""
+    """One non-finite x_hat must not make every later tick NaN."""
     rt = make()
     rt.camera_info(K, 640, 480)
     servo(rt, 0.0, 50)
@@ -145,7 +145,7 @@ def test_non_finite_estimate_is_rolled_back():
 
 
 def test_time_jumps_outliers_reset_and_clock_steps():
-    """#17.5 and #12.4: a single outlier stamp (0, -1 s, +1e6 s) moves neither the schedule
+    """A single outlier stamp (0, -1 s, +1e6 s) moves neither the schedule
     nor the memory; a confirmed reset before T_e drops the samples and the gain ramp; a
     small confirmed step back is followed at once."""
     rt = make(switch_period_s=10.0, switch_ramp_s=0.5, T_e=20.0)
@@ -181,7 +181,7 @@ def test_time_jumps_outliers_reset_and_clock_steps():
 
 
 def test_no_sample_enters_psi_e_after_t_e():
-    """#17.6: a sample captured after T_e freezes the memory first."""
+    """A sample captured after T_e freezes the memory first."""
     rt = make(T_e=0.3, tau_d=0.3)
     rt.camera_info(K, 640, 480)
     servo(rt, 0.0, 299)
@@ -197,7 +197,7 @@ def test_no_sample_enters_psi_e_after_t_e():
 
 
 def test_measurements_applied_in_capture_order():
-    """#17.7: a later frame arriving first: applied in capture order, no interval counted
+    """A later frame arriving first: applied in capture order, no interval counted
     twice, measurement_t never goes back."""
     rt = make(vision_delay_s=0.01)
     rt.camera_info(K, 640, 480)
@@ -215,7 +215,7 @@ def test_measurements_applied_in_capture_order():
 
 
 def test_vision_delay_never_stalls_and_logs_the_timeout():
-    """#12.5 and #17.9: a frame announced but never measured is waited for at most
+    """A frame announced but never measured is waited for at most
     vision_wait_timeout_s from the first wait (newer joint states do not restart it),
     then logged and given up; a rejected frame is not waited for."""
     rt = make(vision_delay_s=0.01, vision_wait_timeout_s=0.5)
@@ -245,7 +245,7 @@ def test_vision_delay_never_stalls_and_logs_the_timeout():
     ("1 point", points(n=1), "1 points, the reference has 4"),
 ])
 def test_measurement_gates(what, pts, needle):
-    """#12.1, #12.15: one outlier measurement never moves x_hat; it is named in the log."""
+    """One outlier measurement never moves x_hat; it is named in the log."""
     rt, twin = make(), make()                        # twin: the same without the outlier
     for r in (rt, twin):
         r.camera_info(K, 640, 480)
@@ -285,7 +285,7 @@ def test_x_hat_is_kept_in_the_workspace_box():
 
 
 def test_rate_limit_per_message_whatever_the_stamps_say():
-    """#12.3: after a hold from bad joint states, a command 10 ms later in stamp time may
+    """After a hold from bad joint states, a command 10 ms later in stamp time may
     still change by 1 N m only (one message = one 1 ms step)."""
     rt = make()
     rt.camera_info(K, 640, 480)
@@ -300,7 +300,7 @@ def test_rate_limit_per_message_whatever_the_stamps_say():
 
 
 def test_rate_limit_starts_from_gravity_when_the_command_includes_it():
-    """#17.10: the first commands include g(q) in full; the arm does not sag."""
+    """The first commands include g(q) in full; the arm does not sag."""
     rt = make(gravity_in_command=True)
     tau = tick(rt, 0.0)
     assert np.allclose(tau, _robot().gravity(Q0), atol=1e-9)
@@ -318,7 +318,7 @@ def test_offline_simulator_runs_the_runtime(paper):
 
 
 def test_gain_ramp_at_start_and_after_every_hold():
-    """#19.3: with ramp_at_start the switch ramp also runs from the first servoing tick and
+    """With ramp_at_start the switch ramp also runs from the first servoing tick and
     when servoing resumes after a hold (here: 0.3 s without images); a single held tick
     (an outlier stamp) does not restart it."""
     rt = make(switch_ramp_s=0.5, ramp_at_start=True)

@@ -50,7 +50,7 @@ from .ros import _ECHO_EVENTS
 # <repository>/clhbvs_ros/bench/cpu.py
 _ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 NODES = ("sim_bridge", "controller_node", "feature_node", "homography_node", "recorder")
-#: Realtime goals of issue #15 [CPU s per sim s]; feature_node + homography_node together.
+#: Realtime goals [CPU s per sim s]; feature_node + homography_node together.
 GOALS = {"sim_bridge": 0.35, "controller_node": 0.25, "recorder": 0.15,
          "feature_node + homography_node": 0.15, "total": 1.0}
 SAMPLE_S = 0.1

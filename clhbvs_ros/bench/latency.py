@@ -32,7 +32,7 @@ PLANTS = ("ideal", "realistic")
 COMPENSATION = ("off", "on")
 #: Gain ramp [s] at the start of servoing and after each switch when compensation is on.
 RAMP_S = 0.3
-#: Goals (issue #19) for compensation on, realistic plant, latency <= 100 ms.
+#: Goals for compensation on, realistic plant, latency <= 100 ms.
 GOAL_PX, GOAL_ROT, GOAL_DEPTH, GOAL_MAX_LATENCY = 0.3, 2e-3, 1e-3, 0.100
 
 

@@ -1,7 +1,7 @@
 """Classic kinematic visual-servo baselines for the benchmark harness (not the paper's law).
 
 Two textbook controllers, run in the same offline harness and scene as CL-HBVS so that
-their convergence can be compared (issue 8):
+their convergence can be compared:
 
 * :class:`TwoHalfDVS`: 2 1/2-D visual servoing (Malis, Chaumette, Boudet 1999, the
   paper's ref. [7]). Error ``e = [x - x*, y - y*, ln(Z / Z*), theta u]`` of the feature
