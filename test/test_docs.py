@@ -12,6 +12,10 @@ backticked literal must equal the declared default.
 Links: every relative link and image of README.md, CHANGELOG.md and docs/*.md (Markdown
 ``[text](target)`` and HTML ``href``/``src``) must point at a file or directory of the
 repository, and an ``#anchor`` at a heading of the target file (GitHub's slugs).
+
+The README: short, its results table's numbers the same as on the docs page each row links
+to, its option list that of demo_sim.sh; docs/ a reading path, each page ending with
+"Next:"; pictures small; no development-log wording (issue or item numbers, "was ...").
 """
 
 import ast
@@ -24,6 +28,12 @@ from conftest import ROOT
 
 NODES_MD = os.path.join(ROOT, "docs", "nodes.md")
 PACKAGES = ("clhbvs_ros", "sim_bridge")
+#: Pages the docs link to that are written separately (hand-eye calibration, gain tuning):
+#: a link to one of them is accepted while the file is absent, and checked once it exists.
+PENDING_PAGES = {"docs/calibration.md", "docs/tuning.md"}
+#: The docs' reading path: each page's "Next:" line links to the page after it.
+READING_PATH = ["docs/install.md", "docs/demo.md", "docs/scenarios.md", "docs/calibration.md",
+                "docs/real_robot.md", "docs/design.md"]
 
 
 # -- declarations ---------------------------------------------------------------------------
@@ -326,6 +336,8 @@ def link_problems(path, text=None):
             if file_part else path
         if not os.path.realpath(dest).startswith(os.path.realpath(ROOT) + os.sep):
             problems.append(f"{rel}: link {target} leaves the repository")
+        elif not os.path.exists(dest) and os.path.relpath(dest, ROOT) in PENDING_PAGES:
+            continue
         elif not os.path.exists(dest):
             problems.append(f"{rel}: link {target}: {os.path.relpath(dest, ROOT)} does not exist")
         elif anchor:
@@ -376,10 +388,12 @@ def test_the_link_checker_reports_broken_files_and_anchors():
 
 
 def test_the_readme_is_short_and_starts_with_the_two_commands():
-    """README.md <= 12,000 characters; its first screen has the demo and the test commands."""
+    """README.md <= 8,000 characters, lines <= 99; its first screen has the two commands."""
     text = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
-    assert len(text) <= 12000, (f"README.md has {len(text)} characters (limit 12,000): move "
-                                "reference material into docs/")
+    assert len(text) <= 8000, (f"README.md has {len(text)} characters (limit 8,000): move "
+                               "reference material into docs/")
+    long = [i for i, line in enumerate(text.splitlines(), 1) if len(line) > 99]
+    assert not long, f"README.md lines over 99 characters: {long}"
     first_screen = text.split("\n## ", 1)[0]
     for command in ("bash scripts/demo_sim.sh", "bash scripts/test.sh"):
         assert command in first_screen, f"README.md's first screen lacks `{command}`"
@@ -446,3 +460,126 @@ def test_the_wording_check_finds_each_kind_and_spares_links_and_colours():
     got = devlog_problems("x.md", text)
     assert [p.split(": ", 1)[0] for p in got] == [
         "x.md:1", "x.md:1", "x.md:1", "x.md:2", "x.md:3", "x.md:4", "x.md:5", "x.md:6"], got
+
+
+# -- README: results table, options ---------------------------------------------------------
+NUMBER = re.compile(r"(?<![\w.])\d+(?:\.\d+)?(?:e[-+]?\d+)?(?![\w.]*\d)", flags=re.I)
+
+
+def numbers(text):
+    """The numeric values written in a text (1.63e-03 and 0.00163 are the same value)."""
+    return {float(m.group(0)) for m in NUMBER.finditer(text)}
+
+
+def results_rows(text):
+    """(row text, [link targets]) of the table under README's ``## Results``."""
+    section = text.split("\n## Results", 1)[1].split("\n## ", 1)[0]
+    refs = dict(re.findall(r"^\[([^\]]+)\]:\s*(\S+)", section, flags=re.M))
+    rows = []
+    for line in section.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")] \
+            if line.startswith("|") else []
+        if len(cells) < 3 or set(cells[0]) <= set("-: ") or cells[0] == "result":
+            continue
+        targets = [refs.get(r, r) for r in re.findall(r"\]\[([^\]]+)\]", line)]
+        targets += re.findall(r"\]\(([^)\s]+)\)", line)
+        rows.append((" | ".join(cells[:2]), targets))
+    return rows
+
+
+def results_problems(readme):
+    """Every README results row whose numbers its linked docs page does not state."""
+    problems = []
+    rows = results_rows(readme)
+    if not 1 <= len(rows) <= 8:
+        problems.append(f"README.md: the results table has {len(rows)} rows (1 to 8)")
+    for row, targets in rows:
+        pages = [t.split("#")[0] for t in targets if t.startswith("docs/")]
+        if not pages:
+            problems.append(f"README.md: results row '{row}' links to no page in docs/")
+            continue
+        stated = set().union(*(numbers(open(os.path.join(ROOT, p), encoding="utf-8").read())
+                               for p in pages))
+        for value in sorted(numbers(row) - stated):
+            problems.append(f"README.md: results row '{row}': {value:g} is not on "
+                            f"{', '.join(pages)}")
+    return problems
+
+
+def test_every_number_of_the_readme_results_is_on_its_docs_page():
+    readme = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
+    assert len(results_rows(readme)) >= 5
+    problems = results_problems(readme)
+    assert not problems, "\n" + "\n".join(problems)
+
+
+def test_the_results_check_finds_a_number_the_docs_do_not_state():
+    """Teeth: a changed figure, a row without a docs link and a 1.63e-03 = 0.00163 match."""
+    readme = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
+    assert numbers("p50 1.63e-03 rad, 2.5-D, 24/49 s, fr3") == {0.00163, 2.5, 24.0, 49.0}
+    row = next(line for line in readme.splitlines() if "0.415 ms" in line)
+    changed = readme.replace(row, row.replace("0.415 ms", "0.405 ms"))
+    cells = " | ".join(c.strip() for c in row.strip("|").split("|")[:2])
+    assert [p for p in results_problems(changed) if "0.405" in p] == [
+        f"README.md: results row '{cells.replace('0.415', '0.405')}': 0.405 is not on "
+        "docs/benchmarks.md"]
+    unlinked = readme.replace(row, "| a figure | 3 ms | bench/REPORT.md |")
+    assert "README.md: results row 'a figure | 3 ms' links to no page in docs/" in \
+        results_problems(unlinked)
+
+
+def test_the_readme_lists_every_option_of_demo_sim():
+    script = open(os.path.join(ROOT, "scripts", "demo_sim.sh"), encoding="utf-8").read()
+    options = set(re.findall(r"^\s*(--[a-z][a-z-]*)\)", script, flags=re.M))
+    assert {"--scenario", "--learning-law", "--realtime"} <= options, options
+    readme = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
+    first_screen = readme.split("\n## ", 1)[0]
+    missing = sorted(o for o in options if f"`{o}" not in first_screen)
+    assert not missing, f"README.md's options list lacks {missing} (scripts/demo_sim.sh --help)"
+
+
+# -- docs: reading path, pictures ----------------------------------------------------------
+def next_line(text):
+    """The last non-empty line of a page if it starts with "Next:", else None."""
+    lines = [line for line in text.strip().splitlines() if line.strip()]
+    return lines[-1] if lines and lines[-1].startswith("Next:") else None
+
+
+def test_every_docs_page_ends_with_where_to_go_next():
+    problems = []
+    for path in sorted(glob.glob(os.path.join(ROOT, "docs", "*.md"))):
+        rel = os.path.relpath(path, ROOT)
+        line = next_line(open(path, encoding="utf-8").read())
+        if line is None or not links(line):
+            problems.append(f"{rel}: the last line is not 'Next: [page](page.md) ...'")
+    for page, after in zip(READING_PATH, READING_PATH[1:]):
+        path = os.path.join(ROOT, page)
+        if not os.path.exists(path) and page in PENDING_PAGES:
+            continue
+        line = next_line(open(path, encoding="utf-8").read()) or ""
+        if os.path.basename(after) not in [t.split("#")[0] for t in links(line)]:
+            problems.append(f"{page}: 'Next:' does not link to {after} (the reading path)")
+    readme = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
+    path_in_readme = [t for t in links(readme.split("## Where to go next", 1)[1])
+                      if t in READING_PATH]
+    if path_in_readme[:len(READING_PATH)] != READING_PATH:
+        problems.append(f"README.md: 'Where to go next' lists {path_in_readme}, "
+                        f"not the reading path {READING_PATH}")
+    assert not problems, "\n" + "\n".join(problems)
+
+
+def test_pictures_are_shown_and_small():
+    """demo.md, scenarios.md, studies.md show figures; every linked PNG is <= 200 KB."""
+    problems = []
+    for page in ("docs/demo.md", "docs/scenarios.md", "docs/studies.md"):
+        text = open(os.path.join(ROOT, page), encoding="utf-8").read()
+        if not re.search(r"!\[[^\]]*\]\([^)]+\.png\)", text):
+            problems.append(f"{page}: shows no picture")
+    for f in doc_files():
+        for target in links(open(f, encoding="utf-8").read()):
+            png = os.path.normpath(os.path.join(os.path.dirname(f), target))
+            if target.endswith(".png") and os.path.isfile(png) and \
+                    os.path.getsize(png) > 200_000:
+                problems.append(f"{os.path.relpath(f, ROOT)}: {target} has "
+                                f"{os.path.getsize(png)} bytes (limit 200 KB)")
+    assert not problems, "\n" + "\n".join(problems)
