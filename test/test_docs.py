@@ -406,7 +406,7 @@ def test_the_readme_is_short_and_starts_with_the_two_commands():
 #: or its history: a test docstring says what it checks, a figure states its command and
 #: machine, not how it changed or how loaded the machine was.
 DEVLOG_PATTERNS = [
-    (r"\bissues? ?#?\d+\b", "an issue number"),
+    (r"\bissues? ?#?\d+\b|\bthe (?:core )?issue(?:'s)?\b", "an issue of the tracker"),
     (r"(?<![\w&/])#\d+(?:\.\d+)?(?!\w)", "an issue or item number (#NN)"),
     (r"\bitems? \d+\b", "an item number"),
     (r"\(was\b", "what a figure or behaviour was before"),
@@ -453,13 +453,15 @@ def test_no_development_log_wording_in_code_tests_or_docs():
 
 
 def test_the_wording_check_finds_each_kind_and_spares_links_and_colours():
-    text = ("Fixed in issue #15 and issue 8.\n\"\"\"#17.1: frozen.\"\"\"\n# item 12: x\n"
+    text = ("Fixed in issue #15 and issue 8 (the issue's goal).\n"
+            "\"\"\"#17.1: frozen.\"\"\"\n# item 12: x\n"
             "0.2 px (was: 0.4 px)\nThe first copy used to win; now a hold.\n"
             "2 cores, load average 4.2\ncolor='#1f77b4', see "
             "https://github.com/opencv/opencv-python/issues/1211 and docs#anchor-2\n")
     got = devlog_problems("x.md", text)
     assert [p.split(": ", 1)[0] for p in got] == [
-        "x.md:1", "x.md:1", "x.md:1", "x.md:2", "x.md:3", "x.md:4", "x.md:5", "x.md:6"], got
+        "x.md:1", "x.md:1", "x.md:1", "x.md:1", "x.md:2", "x.md:3", "x.md:4", "x.md:5",
+        "x.md:6"], got
 
 
 # -- README: results table, options ---------------------------------------------------------

@@ -88,7 +88,7 @@ def test_vision_pipeline_matches_ground_truth_over_a_trajectory(ros_node, tmp_pa
         assert np.median(rot) <= 1e-3
         assert max(rot) <= 3.5e-3
         assert np.median(alpha) <= 3e-4
-        assert max(alpha) <= 1e-3                  # the goal
+        assert max(alpha) <= 1e-3                  # the goal: 1e-3
     finally:
         for p in procs:
             assert p.stop() == 0, p.output()[-2000:]

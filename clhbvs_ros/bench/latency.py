@@ -72,7 +72,7 @@ def worst_px(r):
 
 
 def meets_goal(r):
-    """Return True when a run meets the issue's goals.
+    """Return True when a run meets the goals.
 
     Every segment converged with the tag in view; |u~|, |v~| <= 0.3 px, ||e_omega|| <=
     2e-3 rad and |z - z_hat| <= 1 mm at every sample.

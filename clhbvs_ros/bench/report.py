@@ -493,7 +493,7 @@ def write_report(rep, info, out_dir, smoke, wall):
         lines += ["**Smoke run** (`--smoke`): every measurement shortened; figures are not "
                   "representative.", ""]
     lines += [f"Produced by `bash scripts/bench.sh` in {wall:.0f} s. Each row: the figure, "
-              "its value, the goal (from the issue that owns it, or the budget it serves), "
+              "its value, the goal (the requirement it checks, or the budget it serves), "
               "the peer measured in the same run, and whether the goal is met.", "",
               "| machine | |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in info.items()]

@@ -1,8 +1,8 @@
 """Joint-state history, looked up by time (ROS-free).
 
-The learning law needs the robot kinematics at each image's capture time (the core issue
-measured a 2.7 cm bias when a 30 Hz camera's features are paired with the current
-kinematics). A ring buffer of (t, q, dq) gives them by linear interpolation.
+The learning law needs the robot kinematics at each image's capture time (a 30 Hz
+camera's features paired with the current kinematics bias the estimate by about 2.7 cm).
+A ring buffer of (t, q, dq) gives them by linear interpolation.
 """
 
 import numpy as np
