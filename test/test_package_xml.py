@@ -93,7 +93,7 @@ def pip_names(text):
     """Distribution names on ``pip install`` lines of a shell block (docs/install.md)."""
     names = set()
     for block in re.findall(r"```bash\n(.*?)```", text, flags=re.S):
-        joined = block.replace("\\\n", " ")
+        joined = re.sub(r"\s#[^\n]*", "", block).replace("\\\n", " ")
         for line in joined.splitlines():
             if "pip install" in line:
                 for word in line.split("pip install", 1)[1].split():
