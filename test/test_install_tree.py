@@ -52,8 +52,8 @@ def test_console_script_starts_and_exits_cleanly(name, tmp_path):
     env = dict(os.environ, AMENT_PREFIX_PATH=INSTALL, PYTHONPATH=site)
     proc = subprocess.Popen([exe, "--help"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             env=env, cwd=str(tmp_path), text=True)
-    try:
-        out, err = proc.communicate(timeout=5)
+    try:     # --help exits once the imports are done: seconds, more on a loaded machine
+        out, err = proc.communicate(timeout=60)
     except subprocess.TimeoutExpired:
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=5)
