@@ -152,6 +152,19 @@ def test_every_import_maps_to_a_declared_dependency():
     assert not problems, "\n" + "\n".join(problems)
 
 
+def test_every_package_xml_key_is_a_known_rosdep_key():
+    """A run dependency of package.xml is one of IMPORTS' keys (checked against rosdistro).
+
+    ``rosdep install`` stops at a key it cannot resolve (``python3-optuna`` does not exist:
+    optuna has no rosdep key); IMPORTS is where a key is added once checked.
+    """
+    known = {key for key, _ in IMPORTS.values() if key}
+    unknown = sorted(package_xml_keys(_read("package.xml")) - known)
+    assert not unknown, (f"package.xml depends on {unknown}, not in test_package_xml.IMPORTS: "
+                         "check the key in ros/rosdistro (rosdep/*.yaml, jazzy/distribution.yaml)"
+                         " and add the import name and key to IMPORTS")
+
+
 def test_the_dependency_check_names_an_undeclared_import():
     """Teeth: a new import, a key missing from package.xml and an uninstalled pip module."""
     imports = third_party_imports([("clhbvs_ros/x.py", "import os\nimport numpy as np\n"
