@@ -417,7 +417,8 @@ DEVLOG_PATTERNS = [
     (r"no ROS apt repository on its machines|absent local index folders",
      "the project's own machines"),
 ]
-WORDING_ROOTS = ("clhbvs_ros", "sim_bridge", "test", "docs", "scripts", "README.md")
+WORDING_ROOTS = ("clhbvs_ros", "sim_bridge", "test", "docs", "scripts", "config", "bench/visp",
+                 "README.md", "CHANGELOG.md", "package.xml", "setup.py")
 
 
 def devlog_problems(rel, text):
@@ -438,7 +439,8 @@ def wording_files():
         path = os.path.join(ROOT, root)
         paths = [path] if os.path.isfile(path) else \
             [os.path.join(d, f) for d, _, fs in os.walk(path) for f in fs]
-        out += [p for p in paths if p.endswith((".py", ".md", ".sh", ".txt", ".yaml", ".xml"))
+        out += [p for p in paths if p.endswith((".py", ".md", ".sh", ".txt", ".yaml", ".xml",
+                                                ".cpp"))
                 and "__pycache__" not in p and os.path.abspath(p) != os.path.abspath(__file__)]
     return sorted(out)
 

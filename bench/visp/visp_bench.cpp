@@ -1,4 +1,4 @@
-// ViSP peer of the clhbvs_ros benchmarks (issue 8): vpDetectorAprilTag on the same
+// ViSP peer of the clhbvs_ros benchmarks: vpDetectorAprilTag on the same
 // rendered frames as the Python detectors, and vpHomography::DLT + computeDisplacement
 // on the same 4-point sets as the core homography. Built and run by scripts/bench.sh;
 // reads the files written by clhbvs_ros.bench.report, prints "key value..." lines.
