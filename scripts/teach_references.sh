@@ -23,7 +23,7 @@ while [[ $# -gt 0 ]]; do
     --frames) FRAMES="${2:?--frames needs a number}"; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     -*) echo "teach_references: error: unknown option '$1' (see --help)" >&2; exit 2 ;;
-    *) POS+=("$1"); shift ;;             # the old positional form: [SCENARIO] [OUT_DIR]
+    *) POS+=("$1"); shift ;;             # the positional form: [SCENARIO] [OUT_DIR]
   esac
 done
 [[ ${#POS[@]} -ge 1 ]] && SCENARIO="${POS[0]}"
