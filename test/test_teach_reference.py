@@ -35,7 +35,7 @@ def _publish_until_exit(ros_node, proc, px, timeout=30.0):
 @pytest.mark.parametrize("bad", [False, True])
 def test_teach_reference_normal_of_a_tilted_tag(ros_node, tmp_path, bad):
     from clhbvs_ros.vision.reference import load_reference
-    rng = np.random.default_rng(22)      # the wrong corner order gives 55 deg here
+    rng = np.random.default_rng(22)      # corners in a wrong order: 55 deg off here
     px, n_true = random_view(rng, 0.08, 30.0)
     if bad:
         px[2] += [8.0, -3.0]                 # a corner off: no square's pose fits
