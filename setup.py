@@ -47,6 +47,7 @@ setup(
             "teach_reference = clhbvs_ros.nodes.teach_reference:main",
             "controller_node = clhbvs_ros.nodes.controller_node:main",
             "recorder = clhbvs_ros.nodes.recorder:main",
+            "guard = clhbvs_ros.nodes.guard_node:main",
             "bag_recover = clhbvs_ros.bag_recover:main_cli",
         ],
     },

@@ -7,7 +7,11 @@ Profile ``franka_ros2`` (franka_ros2 + realsense2_camera on Jazzy): franka/joint
 1 kHz (the broadcaster), joint_states at 30 Hz (joint_state_publisher's republish),
 camera/camera/color/*, fr3_ names, forward_command_controller semantics on
 effort_controller/commands (last command held with no timeout; a wrong-length command
-deactivates the controller until /sim/activate_controller; NaN dropped). Both: /clock,
+deactivates the controller; NaN dropped) and controller_manager's side: effort_controller
+inactive at start (commands ignored, the arm in franka_hardware's position hold),
+stand-in activation/deactivation services, the command buffer reset on (de)activation, a
+reflex (/sim/reflex: the robot stops, the joint-state stream goes silent) and its recovery
+sequence. Both: /clock,
 ground truth on /ground_truth/*, diagnostics on /sim/diagnostics, services /sim/reset and
 /sim/pause. Every parameter: docs/nodes.md, section sim_bridge.
 """
@@ -108,6 +112,13 @@ PARAMETERS = {
                          "wait_for_publishers) before the clock starts, so that no node is "
                          "still starting up or discovering peers at t = 0"),
     "hold_damping": ([10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0], "hold damping [N m s/rad]"),
+    "effort_controller_active": (False, "franka_ros2: effort_controller active at start "
+                                 "(false: inactive, as franka.launch.py leaves a controller "
+                                 "that is only loaded; the arm holds position until "
+                                 "controller_manager/effort_controller/activate)"),
+    "applied_log": ("", "write what the arm applied each step (t, effort command, applied "
+                    "torque, camera position, effort controller state, a fresh command) and "
+                    "the controller-manager events to this .npz at exit (empty: off)"),
     "joint_armature": ([0.0] * 7, "reflected rotor inertia per joint [kg m^2]; all 0: the "
                        "plant's rotor_inertia (a real Panda's motors add about 0.1, the value "
                        "of MuJoCo Menagerie's Panda)"),
@@ -215,7 +226,16 @@ class SimBridge(Node):
         self.names = [f"{p['joint_prefix']}joint{i}" for i in range(1, 8)]
         self.republish_ticks = max(1, int(round(1.0 / (p["republish_rate_hz"] * self.phys.dt))))
         self._prev_state = None                   # franka_ros2: the republisher's latest input
-        self.controller_active = True             # franka_ros2: forward_command_controller
+        # franka_ros2: forward_command_controller's state, franka_hardware's (active,
+        # error: a reflex stopped it, unconfigured: error recovered, not yet reactivated)
+        self.controller_active = (not self.franka) or p["effort_controller_active"]
+        self.hardware = "active"
+        self.events = []                          # (t, what) of the controller manager's side
+        self._log_rows = [] if p["applied_log"] else None
+        self._log_data = mujoco.MjData(self.phys.model) if p["applied_log"] else None
+        self._fresh = False                       # a command applied since the last step
+        if not self.controller_active:
+            self.phys.hold_position()
         self.lockstep_lost = False                # franka_ros2: stepping on without commands
         self.camera_rate_hz = p["camera_rate_hz"] or self.scenario.camera_rate_hz
         self.frame_ticks = max(1, int(round(1.0 / (self.camera_rate_hz * self.phys.dt))))
@@ -254,7 +274,19 @@ class SimBridge(Node):
         self.commands = CommandTaker(self, sub)    # taken by the physics loop (run)
         self.create_service(Trigger, "/sim/reset", self._on_reset)
         if self.franka:
+            # stand-ins for controller_manager_msgs/srv/SwitchController (not on PyPI), the
+            # hardware component's state and franka_msgs' error_recovery action; relative
+            # names: a namespace moves them like franka.launch.py's namespace:=NS
             self.create_service(Trigger, "/sim/activate_controller", self._on_activate)
+            self.create_service(Trigger, "controller_manager/effort_controller/activate",
+                                self._on_activate)
+            self.create_service(Trigger, "controller_manager/effort_controller/deactivate",
+                                self._on_deactivate)
+            self.create_service(Trigger, "controller_manager/hardware/activate",
+                                self._on_hardware_activate)
+            self.create_service(Trigger, "action_server/error_recovery",
+                                self._on_error_recovery)
+            self.create_service(Trigger, "/sim/reflex", self._on_reflex)
         self.create_service(SetBool, "/sim/pause", self._on_pause)
         self.create_timer(1.0, self._publish_diagnostics)
         # 0.1 s: a second command publisher is found within ~0.1 s wall (a graph count;
@@ -360,6 +392,7 @@ class SimBridge(Node):
                     self.phys.hold()           # (franka_ros2 applies both streams)
                 else:
                     self.phys.set_command(values)
+                    self._fresh = True
                 self.cmd_count += 1
                 self.last_cmd_wall = time.monotonic()
                 self.hold_reported = False
@@ -388,12 +421,14 @@ class SimBridge(Node):
         elif values.size != 7:
             with self.lock:
                 self.controller_active = False
-                self.phys.hold()
+                self.phys.hold_position()
+                self.events.append((self.phys.time, "deactivated (wrong-length command)"))
             self.get_logger().error(
                 f"{self.cmd_topic}: command has {values.size} values, expected 7: the "
                 f"effort controller is deactivated (as controller_manager does when "
-                f"forward_command_controller returns ERROR); the arm holds; call "
-                f"/sim/activate_controller (std_srvs/Trigger) to activate it again")
+                f"forward_command_controller returns ERROR); the arm holds position; call "
+                f"controller_manager/effort_controller/activate (std_srvs/Trigger) to "
+                f"activate it again")
             why = "deactivated"
         elif not np.all(np.isfinite(values)):
             self.rejected += 1
@@ -410,13 +445,103 @@ class SimBridge(Node):
         return True
 
     def _on_activate(self, request, response):
+        """Stand-in of switch_controller(activate=[effort_controller]).
+
+        Refused while the hardware is not active (after a reflex). Activation resets the
+        command buffer (NaN): no torque until the first command.
+        """
+        with self.lock:
+            if self.hardware != "active":
+                response.success = False
+                response.message = (f"cannot activate effort_controller: the hardware "
+                                    f"component is {self.hardware.upper()} (after a reflex: "
+                                    f"action_server/error_recovery, then "
+                                    f"controller_manager/hardware/activate first)")
+            else:
+                was = self.controller_active
+                if not was:
+                    self.controller_active = True
+                    self.phys.release_position()
+                    self.events.append((self.phys.time, "activated"))
+                response.success = True
+                response.message = "effort_controller " + (
+                    "was already active" if was else
+                    "active: torque control, no torque until the first command")
+            t = self.phys.time
+        log = self.get_logger().info if response.success else self.get_logger().error
+        log(f"t = {t:.3f} s: {response.message}")
+        return response
+
+    def _on_deactivate(self, request, response):
+        """Stand-in of switch_controller(deactivate=[effort_controller]): the arm holds."""
         with self.lock:
             was = self.controller_active
-            self.controller_active = True
+            if was:
+                self.controller_active = False
+                self.phys.hold_position()
+                self.events.append((self.phys.time, "deactivated"))
+            t = self.phys.time
         response.success = True
-        response.message = "effort controller active" + ("" if was else " again")
-        self.get_logger().info(f"/sim/activate_controller: {response.message} (it applies the "
-                               f"next command)")
+        response.message = ("effort_controller inactive: torque control stopped, the robot "
+                            "holds position") if was else "effort_controller was not active"
+        self.get_logger().info(f"t = {t:.3f} s: {response.message}")
+        return response
+
+    def _on_reflex(self, request, response):
+        """A reflex (e.g. a collision): what franka_hardware and controller_manager do."""
+        with self.lock:
+            if self.hardware != "active":
+                response.success = False
+                response.message = f"the hardware component is already {self.hardware.upper()}"
+                return response
+            self.hardware = "error"
+            self.controller_active = False
+            self.phys.hold_position()            # the robot stops and holds (brakes)
+            self.events.append((self.phys.time, "reflex"))
+            t = self.phys.time
+        response.success = True
+        response.message = (
+            f"reflex at t = {t:.3f} s: franka_hardware stopped the robot (it holds), "
+            f"controller_manager deactivated effort_controller and the broadcasters, the "
+            f"hardware component is UNCONFIGURED and the joint states are silent; recover: "
+            f"1. error_recovery (sim: action_server/error_recovery), 2. the hardware "
+            f"component active again (ros2 control set_hardware_component_state; sim: "
+            f"controller_manager/hardware/activate), 3. activate effort_controller (sim: "
+            f"controller_manager/effort_controller/activate), or relaunch franka.launch.py")
+        self.get_logger().error(response.message)
+        return response
+
+    def _on_error_recovery(self, request, response):
+        """Stand-in of franka_msgs' error_recovery action: clears the reflex."""
+        with self.lock:
+            was = self.hardware
+            if was == "error":
+                self.hardware = "unconfigured"
+                self.events.append((self.phys.time, "error recovered"))
+        response.success = was == "error"
+        response.message = ("error recovered: the hardware component is UNCONFIGURED; set it "
+                            "active next (controller_manager/hardware/activate)"
+                            if response.success else f"no error to recover (hardware {was})")
+        self.get_logger().info(f"action_server/error_recovery: {response.message}")
+        return response
+
+    def _on_hardware_activate(self, request, response):
+        """Stand-in of set_hardware_component_state(active): joint states again."""
+        with self.lock:
+            was = self.hardware
+            if was == "unconfigured":
+                self.hardware = "active"
+                self.phys.hold_position()        # the robot holds where it stopped
+                self.events.append((self.phys.time, "hardware active"))
+        response.success = was in ("unconfigured", "active")
+        response.message = {
+            "unconfigured": "hardware component active: joint states again; effort_controller "
+                            "inactive (activate it: controller_manager/effort_controller/"
+                            "activate)",
+            "active": "hardware component was already active",
+            "error": "the robot is in a reflex: action_server/error_recovery first"}[was]
+        log = self.get_logger().info if response.success else self.get_logger().error
+        log(f"controller_manager/hardware/activate: {response.message}")
         return response
 
     def _error_throttled(self, text, key, period=1.0):
@@ -498,7 +623,8 @@ class SimBridge(Node):
     def _on_reset(self, request, response):
         with self.lock:
             self.reset_requested = True
-            self.controller_active = True
+            self.controller_active = (not self.franka) or self.p["effort_controller_active"]
+            self.hardware = "active"
         response.success = True
         response.message = "reset to the initial configuration"
         return response
@@ -520,6 +646,7 @@ class SimBridge(Node):
                 "rejected_commands": str(self.rejected), "frames": str(self.frames)}
         if self.franka:
             vals["effort_controller_active"] = str(self.controller_active)
+            vals["hardware"] = self.hardware
         if self.render_ms:
             vals["render_ms_p50"] = f"{np.median(self.render_ms[-100:]):.2f}"
         st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
@@ -538,6 +665,9 @@ class SimBridge(Node):
         q, dq, eff = self.phys.joint_state()
         ns = int(round(self.phys.time * 1e9))
         sec, nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        if self.franka and self.hardware != "active":    # after a reflex: silent
+            self.pub_clock.publish(clock(sec, nanosec))
+            return self.phys.data.qpos.copy()
         self.pub_js.publish(self._js.serialize(sec, nanosec, q, dq, eff))
         if self.pub_rejs is not None:
             # joint_state_publisher: its own timer republishes the latest broadcaster message
@@ -711,6 +841,7 @@ class SimBridge(Node):
         log = self.get_logger()
         wall0 = time.monotonic()
         sim0 = self.phys.time
+        paced = None                  # lockstep, nobody answering: (wall, sim) anchor
         if lockstep or (self.p["mode"] == "realtime" and self.p["wait_in_realtime"]):
             self._wait_for_partner()
             wall0 = time.monotonic()
@@ -719,6 +850,8 @@ class SimBridge(Node):
                 if self.reset_requested:
                     with self.lock:
                         self.phys.reset()
+                        if not self.controller_active:
+                            self.phys.hold_position()
                         self.reset_requested = False
                         self.hold_reported = False
                     self.render_done.wait(1.0)
@@ -751,7 +884,9 @@ class SimBridge(Node):
                     if not self._running():
                         break
                     # in 0.1 s slices: SIGINT must not wait out lockstep_timeout_s
-                    ok = self.lockstep_lost or self.cmd_count > count
+                    # after a reflex the joint states are silent: nobody answers
+                    silent = self.franka and self.hardware != "active"
+                    ok = self.lockstep_lost or silent or self.cmd_count > count
                     start = time.monotonic()
                     deadline = start + self.p["lockstep_timeout_s"]
                     repeat_s = self.p["lockstep_frame_repeat_s"]
@@ -767,7 +902,7 @@ class SimBridge(Node):
                         got = self.commands.take(min(0.1, left))
                         if got is not None:
                             self._on_command(*got)
-                        ok = self.lockstep_lost or self.cmd_count > count
+                        ok = self.lockstep_lost or silent or self.cmd_count > count
                     if not self._running():
                         break
                     with self.lock:
@@ -778,11 +913,21 @@ class SimBridge(Node):
                             self._report_hold("no command within lockstep_timeout_s: the last "
                                               "command stays applied (forward_command_"
                                               "controller has no timeout); stepping on "
-                                              "without waiting", verb="no command")
+                                              "in real time without waiting (franka_"
+                                              "hardware's 1 kHz)", verb="no command")
                         elif not ok:
                             self.phys.hold()
                             self._report_hold("no command within lockstep_timeout_s")
-                        self.phys.step()
+                        self._step()
+                    if self.franka and (self.lockstep_lost or silent):
+                        # nobody answers: the robot's clock runs on, at the wall clock's pace
+                        if paced is None:
+                            paced = (time.monotonic(), self.phys.time)
+                        delay = paced[0] + (self.phys.time - paced[1]) - time.monotonic()
+                        if delay > 0:
+                            time.sleep(delay)
+                    else:
+                        paced = None
                 else:
                     self._take_commands(0.0)
                     with self.lock:
@@ -793,7 +938,7 @@ class SimBridge(Node):
                             self.phys.hold()
                         if stale:
                             self._report_hold("no command for command_timeout_s")
-                        self.phys.step()
+                        self._step()
                     if freerun:
                         continue
                     # pacing: a sleep (cheaper than waiting on the commands, which only
@@ -804,6 +949,36 @@ class SimBridge(Node):
         finally:
             self.stop = True
             render_thread.join(timeout=2.0)
+            self._write_applied_log()
+
+    def _step(self):
+        """One physics step (lock held); with applied_log, what the arm applied in it."""
+        if self._log_rows is None:
+            self.phys.step()
+            return
+        t = self.phys.time
+        d = self._log_data
+        d.qpos[:] = self.phys.data.qpos
+        _, b_t_c = self.phys.camera_pose(d)
+        active = self.franka and self.controller_active or not self.franka
+        ph = self.phys
+        effort = ph.command if active and ph.command is not None and not ph.holding \
+            else np.zeros(7)
+        self.phys.step()
+        self._log_rows.append(np.concatenate(
+            ([t, float(active), float(self._fresh)], effort, ph.applied, b_t_c)))
+        self._fresh = False
+
+    def _write_applied_log(self):
+        if self._log_rows is None:
+            return
+        import json
+        rows = np.array(self._log_rows).reshape(-1, 20)
+        np.savez(self.p["applied_log"], t=rows[:, 0], active=rows[:, 1] > 0.5,
+                 fresh=rows[:, 2] > 0.5, effort=rows[:, 3:10], applied=rows[:, 10:17],
+                 camera=rows[:, 17:20], events=json.dumps(self.events))
+        self.get_logger().info(f"applied_log: {len(rows)} steps written to "
+                               f"{self.p['applied_log']}")
 
     def _repeat_last_frame(self):
         """Lockstep, no command for lockstep_frame_repeat_s: publish the last frame again.

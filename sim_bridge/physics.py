@@ -7,6 +7,10 @@
   limited to 1000 N m/s, like the robot; each clamp is counted per joint.
 * A command of the wrong length or with NaN/inf is rejected (the last good one is kept).
 * Without a fresh command the arm *holds*: gravity compensation plus joint damping.
+* franka_hardware without torque control (effort controller inactive, after a reflex): a
+  stiff joint PD *position hold* at the configuration where it began
+  (:meth:`BridgePhysics.hold_position`); torque control again with no torque until the
+  first command (:meth:`BridgePhysics.release_position`).
 * The plant (:mod:`clhbvs_ros.core.plant`, the offline simulator's definition): rotor
   inertia, friction applied as a joint torque each step, and the reported joint state
   with the plant's noise and encoder quantisation.
@@ -81,6 +85,10 @@ class BridgePhysics:
         if armature is not None:         # reflected rotor inertia of the joints [kg m^2]
             self.model.dof_armature[:7] = np.asarray(armature, dtype=float)
         self.seed = seed
+        #: franka_hardware's position hold (the robot's own joint impedance): stiff PD
+        #: gains [N m/rad], [N m s/rad], critically damped or more on the paper's links
+        self.hold_stiffness = np.array([600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0])
+        self.hold_pd_damping = np.array([50.0, 50.0, 40.0, 30.0, 8.0, 4.0, 1.0])
         self.reset()
 
     # -- state -------------------------------------------------------------------------
@@ -91,6 +99,8 @@ class BridgePhysics:
         mujoco.mj_forward(self.model, self.data)
         self.command = None
         self.holding = True
+        self.hold_q = None            # position hold target (None: no position hold)
+        self.zero_until_command = False   # torque control, no command yet: no torque
         self.applied = np.zeros(7)
         # the rate limit starts from what is commanded at rest: 0, or g(q0) when commands
         # are total torques (the robot does not compensate gravity)
@@ -112,6 +122,28 @@ class BridgePhysics:
         """Switch to the hold mode (gravity compensation + damping) until a new command."""
         self.holding = True
 
+    def hold_position(self, q=None):
+        """Position hold at q (default: the configuration now), the command dropped.
+
+        What franka_hardware does when torque control stops (effort controller
+        deactivated, a reflex): the robot holds position by itself.
+        """
+        self.hold_q = np.array(self.data.qpos[:7] if q is None else q, dtype=float)
+        self.command = None
+        self.holding = True
+
+    def release_position(self):
+        """Torque control again: no torque (gravity compensated) until the first command.
+
+        forward_command_controller's activation resets its buffer to NaN: franka_hardware
+        applies no torque until a command comes.
+        """
+        self.hold_q = None
+        self.command = None
+        self.holding = False
+        self.zero_until_command = True
+        self.limiter.reset(None)                     # a new command stream, from zero
+
     def _set_gravcomp(self, on):
         self.model.body_gravcomp[self._robot_bodies] = 1.0 if on else 0.0
 
@@ -124,13 +156,25 @@ class BridgePhysics:
         """
         d = self.data
         holding = self.holding or self.command is None
-        if holding:
+        if self.hold_q is not None:                  # franka_hardware's position hold
+            tau = self.hold_stiffness * (self.hold_q - d.qpos[:7]) - \
+                self.hold_pd_damping * d.qvel[:7]
+            gravcomp = True
+        elif self.command is None and self.zero_until_command:
+            tau = np.zeros(7)                        # active, buffer NaN: no torque
+            gravcomp = True
+            holding = False
+        elif holding:
             tau = -self.hold_damping * d.qvel
             gravcomp = True
         else:
             tau = self.command
             gravcomp = self.robot_comp
-        if self.limit_torques:
+        if self.hold_q is not None:
+            # the robot's own controller, not a command: no rate limit; the command's rate
+            # limit starts again from zero at release_position
+            tau = np.clip(tau, -self.limiter.tau_max, self.limiter.tau_max)
+        elif self.limit_torques:
             if holding and not self.robot_comp:
                 tau, _ = self.limiter(tau + d.qfrc_gravcomp)
                 tau = tau - d.qfrc_gravcomp

@@ -158,6 +158,8 @@ class TeachReference(Node):
         with open(p["output"], "w", encoding="utf-8") as f:
             f.write(f"# Reference pose '{name}', taught by showing (teach_reference): mean of "
                     f"{len(corners)} frames, corner std <= {spread:.3f} px.\n")
+            # where it was taught: run_robot.sh refuses references not taught on the robot
+            f.write(f"# taught_on: {taught_on(self)}\n")
             f.write(ref.to_yaml())
         left_out = self.outliers + self.seen["non_finite"]
         self.get_logger().info(f"wrote {p['output']}: pixels {np.round(px, 2).tolist()}"
@@ -207,6 +209,11 @@ class TeachReference(Node):
         """Exit code for run()."""
         if self.exit_code:
             sys.exit(self.exit_code)
+
+
+def taught_on(node):
+    """'simulation' when sim_bridge is in the graph (its /ground_truth/scenario), else 'robot'."""
+    return "simulation" if node.count_publishers("/ground_truth/scenario") > 0 else "robot"
 
 
 def main(args=None):
