@@ -30,6 +30,14 @@ Usage: bash scripts/demo_sim.sh [--scenario FILE] [--controller cl|ad] [--durati
                     RealSense run (config/fr3/, scenario config/scenarios/fr3.yaml), against
                     the bridge's franka_ros2 profile (default: panda, the paper's set-up)
   --learning-law L  paper (eq. 30, default) or ie_hold (docs/design.md)
+  --first-run       with --robot fr3: run_robot.sh's sequence against the bridge (the
+                    controller starts disarmed, effort_controller inactive; guard_node
+                    watches; activate, arm, and at --duration the Ctrl-C: disarm,
+                    deactivate, the robot holds); writes DIR/safety.json from what the
+                    bridge applied (python -m clhbvs_ros.safety)
+  --torque-scale S  with --first-run: the controller's torque_scale (default 0.3)
+  --kill-controller-at S   with --first-run: SIGKILL controller_node at sim time S (the
+                    guard must deactivate effort_controller)
   --network         let other machines reach the nodes (ROS_AUTOMATIC_DISCOVERY_RANGE=
                     SUBNET); default LOCALHOST, on a private ROS_DOMAIN_ID (docs/security.md)
 Leaves DIR with bag/, fig5.png, run.csv, table.md (Table II analog from the run's own
@@ -40,6 +48,7 @@ die() { echo "demo_sim: error: $*" >&2; exit 2; }
 SCENARIO=""; CONTROLLER=cl; DURATION=""; OUT=""; MODE=lockstep; ROBOT=panda; GRAPH=local
 PLANT=ideal
 LAW=paper
+FIRST_RUN=0; TORQUE_SCALE=0.3; KILL_AT=""
 # Options: one case each; a new option sets a variable here and is used below.
 while [[ $# -gt 0 ]]; do
   case "$1" in
@@ -53,6 +62,9 @@ while [[ $# -gt 0 ]]; do
     --network) GRAPH=network; shift ;;
     --plant) PLANT="${2:-}"; [[ -n "$PLANT" ]] || die "--plant needs a name"; shift 2 ;;
     --learning-law) LAW="${2:-}"; shift 2 ;;
+    --first-run) FIRST_RUN=1; shift ;;
+    --torque-scale) TORQUE_SCALE="${2:-}"; shift 2 ;;
+    --kill-controller-at) KILL_AT="${2:-}"; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) die "unknown option '$1' (see --help)" ;;
   esac
@@ -64,6 +76,15 @@ if [[ -n "$DURATION" ]]; then
     die "--duration must be a positive number of seconds, got '$DURATION'"
 fi
 case "$ROBOT" in panda|fr3) ;; *) die "--robot must be panda or fr3, got '$ROBOT'" ;; esac
+if [[ $FIRST_RUN == 1 ]]; then
+  [[ $ROBOT == fr3 ]] || die "--first-run needs --robot fr3 (the franka_ros2 profile)"
+  [[ "$TORQUE_SCALE" =~ ^[0-9]*[.]?[0-9]+$ ]] && python3 -c "import sys; s = float(sys.argv[1]); sys.exit(not 0 < s <= 1)" "$TORQUE_SCALE" ||
+    die "--torque-scale must be in (0, 1], got '$TORQUE_SCALE'"
+  [[ -z "$KILL_AT" || "$KILL_AT" =~ ^[0-9]+([.][0-9]+)?$ ]] ||
+    die "--kill-controller-at must be a sim time in seconds, got '$KILL_AT'"
+else
+  [[ -z "$KILL_AT" ]] || die "--kill-controller-at needs --first-run"
+fi
 [[ $ROBOT == fr3 && -n "$SCENARIO" ]] && die "--robot fr3 runs config/fr3/ (scenario \
 config/scenarios/fr3.yaml); for another FR3 scene write its files with scripts/configure_fr3.sh"
 if [[ -n "$SCENARIO" ]]; then
@@ -96,7 +117,7 @@ if [[ -z "$OUT" ]]; then
   if [[ $TEACH == 1 || $ROBOT == fr3 ]]; then OUT="$ROOT/results/${NAME}_$CONTROLLER"; else OUT="$ROOT/results/demo_$CONTROLLER"; fi
 fi
 mkdir -p "$OUT/logs"; OUT="$(realpath "$OUT")"
-rm -rf "$OUT/bag"
+rm -rf "$OUT/bag" "$OUT/safety.json" "$OUT/sequence.jsonl" "$OUT/applied.npz"
 trap stop_nodes EXIT
 trap 'echo; echo "demo_sim: interrupted, stopping"; exit 130' INT TERM
 ros_graph_defaults "$GRAPH"
@@ -152,6 +173,18 @@ if [[ $ROBOT == fr3 ]]; then   # franka_ros2's and realsense2_camera's names (co
   RECORDER_ARGS=(--params-file "$PARAMS/recorder.yaml")
   TOPICS="['/franka/joint_states','/joint_states','/effort_controller/commands','/camera/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/scalars','/clhbvs/reference','/clhbvs/scene/corners','/clhbvs/scene/plane_normal','/clhbvs/scene/plane_offset','/clhbvs/markers','/ground_truth/camera_pose','/ground_truth/tag_corners','/ground_truth/scenario','/clock']"
 fi
+# --robot fr3: the effort controller is inactive at start (the bridge's franka_ros2
+# profile); --first-run runs run_robot.sh's sequence (clhbvs_ros.nodes.sequencer), else the
+# controller arms itself and effort_controller is active from the start
+ARMING=(); BRIDGE_FR3=(); RECORD_STOP=""
+if [[ $ROBOT == fr3 && $FIRST_RUN == 1 ]]; then
+  ARMING=(-p auto_arm:=false -p "torque_scale:=$TORQUE_SCALE")
+  BRIDGE_FR3=(-p "applied_log:=$OUT/applied.npz")
+  TOPICS="${TOPICS%]},'/controller_node/state','/clhbvs/run_state','/guard/state']"
+  RECORD_STOP=$(python -c "print(float('$DURATION') + 1.5)")   # 1 s after the stop, and more
+elif [[ $ROBOT == fr3 ]]; then
+  ARMING=(-p auto_arm:=true); BRIDGE_FR3=(-p effort_controller_active:=true)
+fi
 start=$(date +%s.%N)
 echo "demo_sim: $CONTROLLER-HBVS on $ROBOT ($PLANT plant), scenario $NAME, $DURATION s sim, $MODE, ROS_DOMAIN_ID=$ROS_DOMAIN_ID, discovery $ROS_AUTOMATIC_DISCOVERY_RANGE -> $OUT"
 start_node "$OUT/logs/feature_node.log" feature_node --ros-args --params-file "$PARAMS/feature_node.yaml" \
@@ -160,12 +193,27 @@ start_node "$OUT/logs/homography_node.log" homography_node --ros-args --params-f
 start_node "$OUT/logs/controller_node.log" controller_node --ros-args --params-file "$PARAMS/controller_node.yaml" \
   "${KAPPA[@]}" "${SILENCE[@]}" "${FRICTION[@]}" -p "vision_delay_s:=$DELAY" -p switch_ramp_s:=0.5 \
   -p "learning_law:=$LAW" -p publish_markers:=true \
-  -p vision_wait_timeout_s:=5.0
+  -p vision_wait_timeout_s:=5.0 "${ARMING[@]}"
+CONTROLLER_PID="${CLHBVS_PIDS[-1]}"
+if [[ $FIRST_RUN == 1 ]]; then
+  # robot time in lockstep (sim time stands still while the bridge waits), wall in realtime
+  GUARD_TIME=robot; [[ $MODE == realtime ]] && GUARD_TIME=wall
+  start_node "$OUT/logs/guard.log" guard --ros-args -p "time_source:=$GUARD_TIME"
+  echo "demo_sim: first run: torque_scale $TORQUE_SCALE, guard on $GUARD_TIME time${KILL_AT:+, SIGKILL of controller_node at $KILL_AT s}"
+fi
 start_node "$OUT/logs/sim_bridge.log" sim_bridge --ros-args --params-file "$PARAMS/sim_bridge.yaml" \
   -p "mode:=$MODE" -p wait_for_subscribers:=2 -p wait_in_realtime:=true "${ENCODING[@]}" \
   -p "joint_armature:=$ARMATURE" -p lockstep_timeout_s:=10.0 -p "plant:=$PLANT" \
-  -p "wait_for_publishers:=['/homography/points','/features/corners','/clhbvs/scalars']"
-STOP=$(python -c "print(float('$DURATION'))")
+  -p "wait_for_publishers:=['/homography/points','/features/corners','/clhbvs/scalars']" \
+  "${BRIDGE_FR3[@]}"
+SEQ_PID=""
+if [[ $FIRST_RUN == 1 ]]; then
+  KILL=(); [[ -n "$KILL_AT" ]] && KILL=(--kill-controller-at "$KILL_AT" --controller-pid "$CONTROLLER_PID")
+  python -m clhbvs_ros.nodes.sequencer --wait 600 --events "$OUT/sequence.jsonl" \
+    --stop-at-sim-time "$DURATION" "${KILL[@]}" >"$OUT/logs/sequence.log" 2>&1 &
+  SEQ_PID=$!
+fi
+STOP=$(python -c "print(float('${RECORD_STOP:-$DURATION}'))")
 node_cmd recorder
 if ! "${CLHBVS_CMD[@]}" --ros-args "${RECORDER_ARGS[@]}" -p "output:=$OUT/bag" -p "topics:=$TOPICS" \
     -p "stop_at_sim_time_s:=$STOP" 2>"$OUT/logs/recorder.log" | tee "$OUT/logs/recorder_progress.log" \
@@ -175,11 +223,28 @@ if ! "${CLHBVS_CMD[@]}" --ros-args "${RECORDER_ARGS[@]}" -p "output:=$OUT/bag" -
   exit 1
 fi
 echo
+SEQ_CODE=0
+if [[ -n "$SEQ_PID" ]]; then
+  for _ in $(seq 1 100); do kill -0 "$SEQ_PID" 2>/dev/null || break; sleep 0.1; done
+  kill -INT "$SEQ_PID" 2>/dev/null || true
+  wait "$SEQ_PID" || SEQ_CODE=$?
+  cat "$OUT/logs/sequence.log"
+fi
 stop_nodes
+if [[ $FIRST_RUN == 1 ]]; then
+  grep -h "guard:" "$OUT/logs/guard.log" | tail -n 3 || true
+  expected=0; [[ -n "$KILL_AT" ]] && expected=3          # 3: the guard tripped
+  [[ $SEQ_CODE == "$expected" ]] || echo "demo_sim: error: the sequence exited $SEQ_CODE (expected $expected; logs in $OUT/logs)" >&2
+  python -m clhbvs_ros.safety --applied "$OUT/applied.npz" --events "$OUT/sequence.jsonl" \
+    --bag "$OUT/bag" --out "$OUT/safety.json"
+fi
 wall=$(python -c "import time, sys; print(f'{time.time() - float(sys.argv[1]):.1f}')" "$start")
 label=$([[ $CONTROLLER == cl ]] && echo CL-HBVS || echo Ad-HBVS)
 python -m clhbvs_ros.bag_plot "$OUT/bag" --labels "$label" --png "$OUT/fig5.png" \
   --csv "$OUT/run.csv" --table "$OUT/table.md"
 rtf=$(python -c "print(f'{float(\"$DURATION\") / float(\"$wall\"):.2f}')")
 echo "demo_sim: wall time $wall s for $DURATION s of sim time (real-time factor $rtf)"
-echo "results: $OUT/fig5.png $OUT/run.csv $OUT/table.md $OUT/bag"
+SAFETY=""; [[ $FIRST_RUN == 1 ]] && SAFETY=" $OUT/safety.json"
+echo "results: $OUT/fig5.png $OUT/run.csv $OUT/table.md $OUT/bag$SAFETY"
+[[ $FIRST_RUN == 1 && $SEQ_CODE != "$expected" ]] && exit 1
+true
