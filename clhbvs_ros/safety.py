@@ -103,7 +103,7 @@ def figures(applied, events, bag=None):
             m = _motion_mm(t, cam, t_last)
             if m is not None:
                 out["arm_motion_after_kill_mm"], out["after_kill_covered_s"] = m
-    if bag is not None and "t_armed_s" in out:
+    if bag is not None and "t_armed_s" in out and "t_stop_s" in out:
         out.update(convergence(bag, out["t_armed_s"], out.get("t_stop_s")))
     return out
 

@@ -9,7 +9,11 @@
 # controller_node/state in the bag. Prints the upstream commands to run first.
 #
 # Usage: bash scripts/run_robot.sh --params DIR [--torque-scale S] [--dry-run] [--network]
-#          [--namespace NS] [--robot-ip IP] [--controller cl|ad] [--out DIR] [--wait S]
+#          [--robot fr3|panda] [--namespace NS] [--robot-ip IP] [--controller cl|ad]
+#          [--out DIR] [--wait S]
+#   --robot       fr3 (franka_ros2 on Jazzy, default) or panda (a Panda/FER under the community
+#                 driver multipanda_ros2 on Humble; --params written from a Panda scenario;
+#                 docs/real_robot.md, "A Panda"): which upstream commands are printed
 #   --dry-run     the controller computes its torques and publishes them on
 #                 clhbvs/dry_run/commands, not on effort_controller/commands: the robot is
 #                 not commanded (do this first on a real arm and look at the torques)
@@ -27,8 +31,8 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 DRY=0; NETWORK=0; NS=""; PARAMS=""; ROBOT_IP="<ROBOT_IP>"; CONTROLLER=cl; OUT=""; WAIT=20
-TORQUE_SCALE=0.3
-usage() { sed -n '2,29p' "$0" | sed 's/^# \{0,1\}//'; }
+TORQUE_SCALE=0.3; ROBOT=fr3
+usage() { sed -n '2,33p' "$0" | sed 's/^# \{0,1\}//'; }
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --dry-run) DRY=1; shift ;;
@@ -40,6 +44,7 @@ while [[ $# -gt 0 ]]; do
     --out) OUT="${2:-}"; shift 2 ;;
     --wait) WAIT="${2:-}"; shift 2 ;;
     --torque-scale) TORQUE_SCALE="${2:-}"; shift 2 ;;
+    --robot) ROBOT="${2:-}"; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) echo "run_robot: error: unknown option '$1' (see --help)" >&2; exit 2 ;;
   esac
@@ -50,6 +55,8 @@ case "$CONTROLLER" in cl) KAPPA=() ;; ad) KAPPA=(-p kappa:=0.0) ;;
   echo "run_robot: error: --namespace must be a ROS name (letters, digits, _), got '$NS'" >&2; exit 2; }
 [[ "$WAIT" =~ ^[0-9]+([.][0-9]+)?$ ]] || {
   echo "run_robot: error: --wait must be a number of seconds, got '$WAIT'" >&2; exit 2; }
+case "$ROBOT" in fr3|panda) ;; *) echo "run_robot: error: --robot must be fr3 or panda, got '$ROBOT'" >&2; exit 2 ;; esac
+[[ $ROBOT == panda && -n "$NS" ]] && { echo "run_robot: error: --namespace: multipanda_ros2's franka.launch.py has no namespace argument" >&2; exit 2; }
 [[ "$TORQUE_SCALE" =~ ^[0-9]*[.]?[0-9]+$ ]] && awk -v s="$TORQUE_SCALE" 'BEGIN { exit !(s > 0 && s <= 1) }' ||
   { echo "run_robot: error: --torque-scale must be in (0, 1], got '$TORQUE_SCALE'" >&2; exit 2; }
 if [[ -z "$PARAMS" && $DRY == 0 ]]; then
@@ -83,12 +90,22 @@ CMD_TOPIC=effort_controller/commands; DRYARGS=()
 # (and it arms itself: nothing reaches the robot)
 [[ $DRY == 1 ]] && { CMD_TOPIC=clhbvs/dry_run/commands; DRYARGS=(-p robot_frozen_s:=0.0); }
 
+if [[ $ROBOT == panda ]]; then
+cat <<EOT
+run_robot: Panda (multipanda_ros2) + RealSense, $CONTROLLER-HBVS$([[ $DRY == 1 ]] && echo ", DRY RUN (torques on $P/$CMD_TOPIC, the robot is not commanded)")
+Run first, in other shells with the same ROS_DOMAIN_ID=$ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE
+(with effort_controller of $CFG/../panda/multipanda_controllers.yaml added to multipanda's franka_bringup/config/controllers.yaml):
+  1. ros2 launch franka_bringup franka.launch.py robot_ip:=$ROBOT_IP
+  2. ros2 launch realsense2_camera rs_launch.py rgb_camera.color_profile:=640x480x30 enable_depth:=false
+EOT
+else
 cat <<EOT
 run_robot: FR3 + RealSense, $CONTROLLER-HBVS$([[ $DRY == 1 ]] && echo ", DRY RUN (torques on $P/$CMD_TOPIC, the robot is not commanded)")
 Run first, in other shells with the same ROS_DOMAIN_ID=$ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE:
   1. ros2 launch franka_bringup franka.launch.py robot_type:=fr3 robot_ip:=$ROBOT_IP controllers_yaml:=$CFG/franka_ros2_controllers.yaml${NS:+ namespace:=$NS}
   2. ros2 launch realsense2_camera rs_launch.py rgb_camera.color_profile:=640x480x30 enable_depth:=false${NS:+ camera_namespace:=$NS/camera}
 EOT
+fi
 if [[ $DRY == 0 ]]; then
   echo "This script activates effort_controller itself once servoing could start (it must be loaded, inactive: franka.launch.py with the controllers_yaml above), arms the controller with torque_scale $TORQUE_SCALE, and on Ctrl-C disarms and deactivates it (the robot holds position). Keep the user stop in reach."
 fi

@@ -226,10 +226,11 @@ class SimBridge(Node):
         self.names = [f"{p['joint_prefix']}joint{i}" for i in range(1, 8)]
         self.republish_ticks = max(1, int(round(1.0 / (p["republish_rate_hz"] * self.phys.dt))))
         self._prev_state = None                   # franka_ros2: the republisher's latest input
-        # franka_ros2: forward_command_controller's state, franka_hardware's (active,
-        # error: a reflex stopped it, unconfigured: error recovered, not yet reactivated)
+        # franka_ros2: forward_command_controller's state, the hardware component's (active,
+        # unconfigured: after a reflex) and the robot's error (a reflex, until recovered)
         self.controller_active = (not self.franka) or p["effort_controller_active"]
         self.hardware = "active"
+        self.robot_error = False
         self.events = []                          # (t, what) of the controller manager's side
         self._log_rows = [] if p["applied_log"] else None
         self._log_data = mujoco.MjData(self.phys.model) if p["applied_log"] else None
@@ -453,10 +454,10 @@ class SimBridge(Node):
         with self.lock:
             if self.hardware != "active":
                 response.success = False
-                response.message = (f"cannot activate effort_controller: the hardware "
-                                    f"component is {self.hardware.upper()} (after a reflex: "
-                                    f"action_server/error_recovery, then "
-                                    f"controller_manager/hardware/activate first)")
+                response.message = ("cannot activate effort_controller: the hardware "
+                                    "component is UNCONFIGURED (after a reflex: "
+                                    "action_server/error_recovery, then "
+                                    "controller_manager/hardware/activate first)")
             else:
                 was = self.controller_active
                 if not was:
@@ -492,9 +493,10 @@ class SimBridge(Node):
         with self.lock:
             if self.hardware != "active":
                 response.success = False
-                response.message = f"the hardware component is already {self.hardware.upper()}"
+                response.message = "the hardware component is already UNCONFIGURED"
                 return response
-            self.hardware = "error"
+            self.hardware = "unconfigured"
+            self.robot_error = True
             self.controller_active = False
             self.phys.hold_position()            # the robot stops and holds (brakes)
             self.events.append((self.phys.time, "reflex"))
@@ -514,21 +516,21 @@ class SimBridge(Node):
     def _on_error_recovery(self, request, response):
         """Stand-in of franka_msgs' error_recovery action: clears the reflex."""
         with self.lock:
-            was = self.hardware
-            if was == "error":
-                self.hardware = "unconfigured"
+            was = self.robot_error
+            self.robot_error = False
+            if was:
                 self.events.append((self.phys.time, "error recovered"))
-        response.success = was == "error"
-        response.message = ("error recovered: the hardware component is UNCONFIGURED; set it "
-                            "active next (controller_manager/hardware/activate)"
-                            if response.success else f"no error to recover (hardware {was})")
+        response.success = True
+        response.message = ("error recovered; the hardware component is UNCONFIGURED: set it "
+                            "active next (controller_manager/hardware/activate)" if was else
+                            "no error to recover")
         self.get_logger().info(f"action_server/error_recovery: {response.message}")
         return response
 
     def _on_hardware_activate(self, request, response):
         """Stand-in of set_hardware_component_state(active): joint states again."""
         with self.lock:
-            was = self.hardware
+            was = "error" if self.robot_error else self.hardware
             if was == "unconfigured":
                 self.hardware = "active"
                 self.phys.hold_position()        # the robot holds where it stopped
@@ -625,6 +627,7 @@ class SimBridge(Node):
             self.reset_requested = True
             self.controller_active = (not self.franka) or self.p["effort_controller_active"]
             self.hardware = "active"
+            self.robot_error = False
         response.success = True
         response.message = "reset to the initial configuration"
         return response

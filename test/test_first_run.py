@@ -139,7 +139,8 @@ def test_bridge_inactive_at_start_activation_deactivation_and_reflex(ros_node, t
         q_held = np.array(got[-1].position)
         pub.publish(push)                       # inactive again: ignored, the arm holds
         assert ros_node.spin(lambda: len(got) > n + 15, 10.0)
-        assert np.abs(np.array(got[-1].position) - q_held).max() < 1e-4
+        assert np.abs(np.array(got[-1].position) - q_held).max() < 1e-3   # (settling)
+        assert np.abs(np.array(got[-1].velocity)).max() < 1e-3
         # a reflex: the stream goes silent (it does not freeze), one line with the steps
         res = _call(ros_node, "/sim/reflex")
         assert res.success

@@ -117,7 +117,7 @@ def test_franka_ros2_profile_forward_controller_semantics(ros_node, tmp_path):
     from std_srvs.srv import Trigger
     from ros_helpers import Proc
     bridge = Proc("sim_bridge", "-p", "profile:=franka_ros2", "-p", "mode:=realtime",
-                  log_path=tmp_path / "bridge.log")
+                  "-p", "effort_controller_active:=true", log_path=tmp_path / "bridge.log")
     try:
         got = []
         # the 30 Hz republish: a Python test node keeps up with it (1 kHz would lag)
@@ -253,8 +253,11 @@ def _fr3_pipeline(tmp_path, bridge_args=(), controller_args=()):
     from ros_helpers import Proc
     cfg = os.path.join(ROOT, "config", "fr3")
     wait = "wait_for_publishers:=['/homography/points', '/features/corners']"
+    # effort_controller active from the start and the controller arming itself (what
+    # run_robot.sh's sequence does: test_first_run.py, demo_sim.sh --first-run)
     return [Proc("sim_bridge", "--params-file", os.path.join(cfg, "sim_bridge.yaml"),
-                 "-p", wait, *bridge_args, log_path=tmp_path / "bridge.log"),
+                 "-p", wait, "-p", "effort_controller_active:=true", *bridge_args,
+                 log_path=tmp_path / "bridge.log"),
             Proc("feature_node", "--params-file", os.path.join(cfg, "feature_node.yaml"),
                  log_path=tmp_path / "features.log"),
             Proc("homography_node", "--params-file", os.path.join(cfg, "homography_node.yaml"),
@@ -262,7 +265,7 @@ def _fr3_pipeline(tmp_path, bridge_args=(), controller_args=()):
             Proc("controller_node", "--params-file", os.path.join(cfg, "controller_node.yaml"),
                  "-p", "vision_delay_s:=0.01", "-p", "vision_wait_timeout_s:=5.0",
                  "-p", "robot_silence_s:=10.0",    # lockstep pauses the stream by design
-                 *controller_args, log_path=tmp_path / "controller.log")]
+                 "-p", "auto_arm:=true", *controller_args, log_path=tmp_path / "controller.log")]
 
 
 @pytest.mark.parametrize("plant", ["ideal", "realistic"])

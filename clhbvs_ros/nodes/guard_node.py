@@ -16,7 +16,7 @@ Silence is timed on ``time_source``:
 * ``robot`` (lockstep simulation): the stamps of the joint states. There the robot's time
   stands still while the bridge waits for the controller, so a loaded machine (a slow
   frame, a scheduling pause) is no silence; commands missing for timeout_ms of joint
-  states are.
+  states (and of the wall clock: the two streams reach the guard in no fixed order) are.
 
 It latches: one trip, one deactivation, one log line; restart it to watch again. What it
 cannot cover: a power cut or freeze of this PC (the guard dies with the controller), a
@@ -131,7 +131,10 @@ def _make_node():
             self.robot_now = sec + 1e-9 * nanosec
             if self.robot_time and not self.tripped and self.cmd_robot is not None:
                 silence = self.robot_now - self.cmd_robot
-                if silence > self.timeout_s:
+                # and on the wall clock: a command taken after a later joint state (two
+                # subscriptions, no order between them) is no silence
+                if silence > self.timeout_s and \
+                        time.monotonic() - self.cmd_wall > self.timeout_s:
                     self._trip(f"no command for {silence * 1e3:.0f} ms of robot time (t = "
                                f"{self.robot_now:.3f} s): the controller stopped")
 

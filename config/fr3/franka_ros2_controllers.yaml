@@ -4,7 +4,8 @@
 # franka.launch.py spawns as well. Use:
 #   ros2 launch franka_bringup franka.launch.py robot_type:=fr3 robot_ip:=<ROBOT_IP> \
 #     controllers_yaml:=$(pwd)/config/fr3/franka_ros2_controllers.yaml
-#   ros2 control load_controller --set-state active effort_controller
+# effort_controller is loaded, inactive: scripts/run_robot.sh activates it once the
+# controller is disarmed and publishing zeros, and deactivates it at the end.
 # forward_command_controller/ForwardCommandController (ros2_controllers) listens on
 # /<namespace>/effort_controller/commands (std_msgs/Float64MultiArray, 7 torques without
 # gravity [N m]); it applies the last command every cycle, with no timeout.
@@ -12,6 +13,10 @@
   controller_manager:
     ros__parameters:
       update_rate: 1000
+      # upstream's controller-manager settings (franka_bringup/config/controllers.yaml), kept
+      thread_priority: 98
+      overruns:
+        manage: false
       joint_state_broadcaster:
         type: joint_state_broadcaster/JointStateBroadcaster
       franka_robot_state_broadcaster:
