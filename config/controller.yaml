@@ -40,6 +40,10 @@ controller_node:
     joint_states_topic: /joint_states
     base_frame: panda_link0
     executor: events                     # rclpy EventsExecutor; or single_threaded
+    # simulation: arm at the first measurement (the default demo); a real robot starts
+    # disarmed and is armed on /controller_node/arm (config/fr3: false; run_robot.sh)
+    auto_arm: true
+    torque_scale: 1.0                    # (0, 1]: tau_max and the law's output scaled
     # simulation: in lockstep the bridge waits for rendering and the vision pipeline, so
     # the joint-state stream pauses by design; a simulated robot never freezes (the
     # real FR3's values: config/fr3/controller_node.yaml, 0.1 and 0.2 s)

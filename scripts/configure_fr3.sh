@@ -27,6 +27,7 @@ SETS=(
   --set controller_node.switch_ramp_s=0.5                        # keeps the tag in view
   --set controller_node.robot_silence_s=0.1                      # a silent robot: stop
   --set controller_node.robot_frozen_s=0.2                       # a stopped robot: stop
+  --set controller_node.auto_arm=false                           # armed by run_robot.sh
   --set feature_node.image_topic=camera/camera/color/image_raw
   --set feature_node.camera_info_topic=camera/camera/color/camera_info
   --set feature_node.features_topic=features/corners

@@ -130,6 +130,7 @@ def test_bad_joint_state_hold_damps_with_the_last_good_velocity(ros_node, tmp_pa
     ctl = _controller(tmp_path)
     try:
         robot = _start(ros_node, ctl)
+        _servo(robot, 1)                               # a measurement: auto_arm arms
         assert robot.state(dq=0.3)
         for _ in range(30):
             assert robot.state(position=[float("nan")] + Q0[1:], dq=5.0)

@@ -187,15 +187,16 @@ def test_safety_holds_limits_and_bad_inputs(ros_node, tmp_path):
         assert ros_node.spin(robot.ready, 20.0), ctl.output()
         robot.camera_info()
         ros_node.spin(lambda: False, 0.2)
-        # no measurement yet: damping only (the robot adds gravity)
+        # no measurement yet: disarmed (auto_arm waits for it), zero torque
         assert robot.state(dq=0.01)
-        assert np.allclose(robot.cmds[-1], -K_D * 0.01, atol=1e-9)
-        assert ctl.wait_for("holding (damping, learning frozen): no measurement yet", 5.0)
-        # a fresh measurement: servoing; a large pixel error is clamped and rate limited
+        assert not robot.cmds[-1].any(), robot.cmds[-1]
+        # a fresh measurement: armed and servoing; a large pixel error is clamped and rate
+        # limited
         robot.measurement(du=200.0)
         for _ in range(30):
             assert robot.state(dq=0.0)
         assert ctl.wait_for("measurements fresh: servoing", 5.0), ctl.output()
+        assert "controller disarmed -> armed: auto_arm" in ctl.output()
         cmds = np.array(robot.cmds)
         assert np.all(np.abs(cmds) <= np.array([87, 87, 87, 87, 12, 12, 12]) + 1e-9)
         assert np.all(np.abs(np.diff(cmds, axis=0)) <= 1.0 + 1e-9)   # 1000 N m/s at 1 ms

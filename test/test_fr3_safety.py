@@ -1,5 +1,6 @@
-"""Controller-side safety for franka_ros2's held-command semantics (zero torque on shutdown,
-a silent or stopped robot), against a lone controller_node with config/fr3/."""
+"""Controller-side safety for franka_ros2's held-command semantics (a ramp to zero torque on
+shutdown, a silent or stopped robot), against a lone controller_node with config/fr3/ (it
+starts disarmed: the fake robot shows it the tag and arms it)."""
 
 import numpy as np
 import pytest
@@ -23,11 +24,51 @@ class _FakeFR3:
         node.create_subscription(Float64MultiArray, "/effort_controller/commands",
                                  lambda m: self.cmds.append((time.monotonic(),
                                                              np.array(m.data))), 5000)
+        from geometry_msgs.msg import PolygonStamped, TransformStamped
+        from sensor_msgs.msg import CameraInfo
+        self.info = node.create_publisher(CameraInfo, "/camera/camera/color/camera_info", 10)
+        self.tf = node.create_publisher(TransformStamped, "/homography/transform", 10)
+        self.pts = node.create_publisher(PolygonStamped, "/homography/points", 10)
         self.t = 0.0
 
     def ready(self):
-        return self.js.get_subscription_count() > 0 and \
+        return all(p.get_subscription_count() > 0 for p in (self.js, self.info, self.tf,
+                                                            self.pts)) and \
             self.node.count_publishers("/effort_controller/commands") > 0
+
+    def arm(self):
+        """Show the controller the tag at its reference and call ~/arm; return the number
+        of commands before arming (the disarmed controller's zeros)."""
+        import os
+        import yaml
+        from geometry_msgs.msg import Point32, PolygonStamped, TransformStamped
+        from sensor_msgs.msg import CameraInfo
+        from std_srvs.srv import Trigger
+        from conftest import ROOT
+        from clhbvs_ros.nodes.common import seconds_stamp
+        ref = yaml.safe_load(open(os.path.join(ROOT, "config", "fr3", "reference_pose_1.yaml")))
+        px = np.array(ref["/**"]["ros__parameters"]["reference"]["pixels"]).reshape(-1, 2)
+        info = CameraInfo()
+        info.width, info.height = 640, 480
+        info.k = [612.0, 0.0, 322.0, 0.0, 612.0, 234.0, 0.0, 0.0, 1.0]
+        self.info.publish(info)
+        self.node.spin(lambda: False, 0.2)
+        client = self.node.create_client(Trigger, "/controller_node/arm")
+        assert self.node.spin(client.service_is_ready, 20.0)
+        for _ in range(20):
+            tf, pts = TransformStamped(), PolygonStamped()
+            tf.header.stamp = pts.header.stamp = seconds_stamp(self.t + 0.001)
+            tf.child_frame_id = "pose1"
+            tf.transform.rotation.w = 1.0
+            pts.polygon.points = [Point32(x=float(u), y=float(v), z=1.0) for u, v in px]
+            self.tf.publish(tf)
+            self.pts.publish(pts)
+            self.states(5)
+            future = client.call_async(Trigger.Request())
+            assert self.node.spin(future.done, 10.0)
+            if future.result().success:
+                return len(self.cmds)
+        raise AssertionError(f"not armed: {future.result().message}")
 
     def states(self, n, dq=0.05, frozen=False, period=0.002):
         """Publish n joint states (fresh stamps; frozen: identical q, dq, effort)."""
@@ -65,21 +106,27 @@ def _lone_controller(tmp_path, *args):
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
 def test_controller_publishes_zero_torque_on_shutdown(ros_node, tmp_path, sig):
     """The forward controller holds the last command forever: on SIGINT/SIGTERM the
-    controller's last message is a zero torque (the robot then holds itself up)."""
+    controller's last message is a zero torque (the robot then holds itself up), reached
+    by a ramp at <= 1 N m per 1 ms step (no joint states come after the signal here: the
+    ramp is paced by the wall clock)."""
     import signal
     ctl = _lone_controller(tmp_path, "-p", "robot_silence_s:=5.0")   # only the shutdown acts
     robot = _FakeFR3(ros_node)
     try:
         assert ros_node.spin(robot.ready, 30.0), ctl.output()
-        robot.states(200)                             # moving: hold torque -K_d dq != 0
+        robot.arm()
+        robot.states(400, dq=0.3)                     # moving: hold torque -K_d dq != 0
         assert ros_node.spin(lambda: len(robot.cmds) >= 150, 10.0), ctl.output()
-        assert np.abs(robot.cmds[-1][1]).max() > 0.1
+        assert np.abs(robot.cmds[-1][1]).max() > 5.0
         ctl.p.send_signal(getattr(signal, sig))
         assert ctl.p.wait(timeout=20) == 0, ctl.output()
         ros_node.spin(lambda: False, 1.0)
         robot.check_limits()
         assert np.array_equal(robot.cmds[-1][1], np.zeros(7)), robot.cmds[-1]
-        assert "zero torque" in ctl.output()
+        tau = np.array([c for _, c in robot.cmds])
+        assert np.abs(np.diff(tau, axis=0)).max() <= 1.0 + 1e-9      # never a step
+        assert "controller disarming -> stopped: the command reached the safe torque " \
+            "(zero)" in ctl.output()
     finally:
         ctl.stop()
 
@@ -92,6 +139,7 @@ def test_controller_stops_commanding_a_silent_robot(ros_node, tmp_path):
     robot = _FakeFR3(ros_node)
     try:
         assert ros_node.spin(robot.ready, 30.0), ctl.output()
+        robot.arm()
         robot.states(300)
         t_last = time.monotonic()
         assert ros_node.spin(lambda: robot.cmds and np.array_equal(robot.cmds[-1][1],
@@ -122,10 +170,11 @@ def test_controller_stops_commanding_a_robot_whose_state_stopped_changing(ros_no
     robot = _FakeFR3(ros_node)
     try:
         assert ros_node.spin(robot.ready, 30.0), ctl.output()
+        n0 = robot.arm()
         robot.states(200)
         robot.states(400, frozen=True)              # ~0.8 s of identical states
         ros_node.spin(lambda: False, 0.5)
-        zeros = [i for i, (_, c) in enumerate(robot.cmds) if not c.any()]
+        zeros = [i for i, (_, c) in enumerate(robot.cmds) if not c.any() and i >= n0]
         assert len(zeros) == 1 and zeros[0] == len(robot.cmds) - 1, (zeros, len(robot.cmds))
         assert ctl.wait_for("the robot has stopped", 2.0), ctl.output()
         n = len(robot.cmds)

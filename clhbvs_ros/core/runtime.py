@@ -22,7 +22,17 @@ the image's capture time). It owns everything between the messages and the contr
   NaN roll-back of the estimate and its workspace box; the torque limits, rate limited per
   published command (one message = one 1 ms step, whatever the stamps say);
 * in ``vision_delay_s`` mode, which joint states must wait for a frame's measurement
-  (:meth:`ControllerRuntime.must_wait`), with the wall-clock wait bounded per frame.
+  (:meth:`ControllerRuntime.must_wait`), with the wall-clock wait bounded per frame;
+* arming (:attr:`ControllerRuntime.state`: ``disarmed``, ``armed``, ``disarming``,
+  ``stopped``): a runtime that is not armed commands the safe torque (zero, or g(q) plus
+  damping when the command includes gravity), does not learn, and its schedule, T_e clock
+  and start-up ramp do not run; :meth:`ControllerRuntime.arm` starts them from the tick
+  after it (the command then rises from the one the robot applies, rate limited), and
+  :meth:`~ControllerRuntime.disarm` / :meth:`~ControllerRuntime.stop` ramp the command to
+  the safe torque at the rate limit;
+* the rate limit per unit of robot time: each command changes by at most
+  ``dtau_max`` times the joint-state time since the previous command (at most one
+  nominal step), so a 10 kHz stream gets a tenth of the 1 kHz step per message.
 
 Events to log come out as ``(level, key, text)`` tuples in :attr:`ControllerRuntime.events`
 (the caller drains the list): ``key`` None = a transition, logged every time; otherwise a
@@ -50,6 +60,10 @@ from .joint_buffer import JointStateBuffer
 #: A hold at least this long restarts the gain ramp when servoing resumes [s]
 #: (ramp_at_start); a single held tick does not.
 RAMP_AFTER_HOLD_S = 0.05
+#: states of :attr:`ControllerRuntime.state`
+DISARMED, ARMED, DISARMING, STOPPED = "disarmed", "armed", "disarming", "stopped"
+#: values of :attr:`RuntimeConfig.arming`
+ARMING_MODES = ("start", "auto", "service")
 _NUMBER = re.compile(r"[-+]?\d[\d.e+-]*")
 
 
@@ -83,6 +97,11 @@ class RuntimeConfig:
         robot that adds gravity itself).
     ramp_at_start : also ramp the gains from the first servoing tick and whenever
         servoing resumes after a hold of at least ``RAMP_AFTER_HOLD_S`` (switch_ramp_s).
+    arming : ``start`` armed from the first joint state (the offline simulator);
+        ``auto`` disarmed until the first tick a measurement is due (then armed at that
+        tick: deterministic in lockstep); ``service`` disarmed until :meth:`arm`.
+    torque_scale : the servoing torque (the law's output without g(q)) times this, in
+        (0, 1] (a first run on a real arm; the caller scales the limiter's tau_max).
 
     """
 
@@ -106,6 +125,8 @@ class RuntimeConfig:
     frame_period_s: float = 0.0
     gravity_in_command: bool = False
     ramp_at_start: bool = False
+    arming: str = "start"
+    torque_scale: float = 1.0
 
 
 class Measurement:
@@ -249,13 +270,29 @@ class ControllerRuntime:
         self._held_key = None
         self._wait_since = {}
         self._vision_down = False
+        if config.arming not in ARMING_MODES:
+            raise ValueError(f"arming = {config.arming!r}: must be one of {ARMING_MODES}")
+        if not 0.0 < config.torque_scale <= 1.0:
+            raise ValueError(f"torque_scale = {config.torque_scale}: must be in (0, 1]")
+        self.state = ARMED if config.arming == "start" else DISARMED
+        self.state_reason = "armed from the start" if self.state == ARMED else \
+            ("arms itself at the first measurement" if config.arming == "auto" else
+             "waiting for arm")
+        self.state_changed = True         # set at every transition (the caller clears it)
+        self._arm_pending = False         # armed: the schedule etc. start at the next tick
+        self._disarm_to = None            # DISARMED or STOPPED once the ramp is done
+        self._rejected_seen = 0
+        if self.state != ARMED:
+            self._held_key = DISARMED     # the first servoing tick is logged
         self._reset_time_base()
         self.t_servo = None               # start of servoing (time-base seconds)
 
     # -- time base ----------------------------------------------------------------------
     def _reset_time_base(self):
         self.t0 = None
+        self.t_schedule = None            # origin of the reference schedule (set armed)
         self.last_t = None
+        self._t_cmd = None                # stamp of the last command (rate limit)
         self.seq_index = -1
         self.t_switch = None
         self.t_reference = None           # stamp of the last reference switch [s]
@@ -298,7 +335,17 @@ class ControllerRuntime:
             self.t0 = t
         period = self.cfg.switch_period_s
         seq = self.cfg.reference_sequence
-        k = 0 if period <= 0 else min(int((t - self.t0) / period + 1e-9), len(seq) - 1)
+        origin = self.t_schedule
+        if origin is None and self.state == ARMED:
+            # from arming (auto_arm: from the capture of the measurement that armed it);
+            # a re-arm goes on with the reference in force, for a full period
+            start = t if self._armed_at is None else self._armed_at
+            self._armed_at = None
+            origin = self.t_schedule = start - max(self.seq_index, 0) * max(period, 0.0)
+        if origin is None:                        # not armed: the schedule does not run
+            k = max(self.seq_index, 0)
+        else:
+            k = 0 if period <= 0 else min(int((t - origin) / period + 1e-9), len(seq) - 1)
         if k != self.seq_index:
             old = self.seq_index
             self.seq_index = k
@@ -328,6 +375,7 @@ class ControllerRuntime:
         return seq[k]
 
     reference_changed = None              # set to the new name at a switch (caller clears)
+    _armed_at = None                      # auto_arm: the schedule's origin
 
     def _check_stamp(self, t):
         """None if t goes on from the last accepted stamp, else the hold reason."""
@@ -359,6 +407,8 @@ class ControllerRuntime:
             self._event("warning", None, f"joint-state clock stepped back by {-d:.3f} s "
                         f"(from {last:.3f} s to {s[0]:.3f} s): going on from the new stamps")
             self.t0 += d                   # the schedule goes on where it was
+            if self.t_schedule is not None:
+                self.t_schedule += d
             self._clear_history()
         else:
             self._event("warning", None, f"joint-state time jumped ahead by {d:.3f} s (from "
@@ -376,6 +426,7 @@ class ControllerRuntime:
         self.t_reference = None
         self.previous_reference = None
         self.last_t = None
+        self._t_cmd = None
         self.last_learn_t = None
         self.measurement_t = None
         self.measurement_applied = None
@@ -584,22 +635,185 @@ class ControllerRuntime:
                     f"measurements come again")
         return False
 
+    # -- arming ---------------------------------------------------------------------------
+    _ever_armed = False                   # auto_arm arms once (a disarm is not undone)
+
+    def _set_state(self, state, reason):
+        old = self.state
+        if state == ARMED:
+            self._ever_armed = True
+        self.state = state
+        self.state_reason = reason
+        self.state_changed = True
+        self._event("warning" if state in (DISARMING, STOPPED) else "info", None,
+                    f"controller {old} -> {state}: {reason}")
+
+    def why_not_ready(self):
+        """Return why servoing cannot start now (None: it can).
+
+        It needs a joint state, a valid CameraInfo and a recent measurement of the tag
+        against the active reference.
+        """
+        if self.last_t is None:
+            return "no joint state yet"
+        if self._suspect is not None:
+            return "the joint-state time jumped and is not confirmed yet"
+        if self.K is None:
+            return f"invalid CameraInfo: {self.info_error}" if self.info_error else \
+                "no CameraInfo yet"
+        meas = self.last_accepted
+        if meas is None:
+            if self.other_reference is not None and \
+                    self.other_reference != self.active_reference():
+                return (f"the measurements are against {self.other_reference!r}, the active "
+                        f"reference is {self.active_reference()!r}")
+            return "no measurement yet (the tag is not seen)"
+        age = self.last_t - meas.t
+        if age > self.cfg.measurement_timeout_s:
+            return (f"the tag has not been seen for {age:.3f} s (measurement_timeout_s = "
+                    f"{self.cfg.measurement_timeout_s:g} s)")
+        return None
+
+    def arm(self, reason="arm requested"):
+        """Arm: servoing, the schedule, T_e and the start-up ramp start at the next tick.
+
+        Returns (ok, one-line message); refused when servoing cannot start (why_not_ready),
+        while disarming and once stopped.
+        """
+        if self.state == ARMED:
+            return True, "already armed"
+        if self.state == STOPPED:
+            return False, f"cannot arm: the controller is stopped ({self.state_reason})"
+        if self.state == DISARMING:
+            return False, "cannot arm: disarming (the torque is ramping down); arm once disarmed"
+        why = self.why_not_ready()
+        if why is not None:
+            return False, f"cannot arm: {why}"
+        self._arm_pending = True
+        self._set_state(ARMED, reason)
+        return True, f"armed: servoing to {self.active_reference()!r}, the command ramps up " \
+            f"from the one applied"
+
+    def disarm(self, reason="disarm requested"):
+        """Ramp the command to the safe torque at the rate limit, then stay disarmed."""
+        if self.state in (DISARMED, STOPPED):
+            return True, f"already {self.state}"
+        if self.state == DISARMING:
+            return True, "already disarming"
+        self._arm_pending = False
+        self._disarm_to = DISARMED
+        self._set_state(DISARMING, reason)
+        return True, "disarming: the torque ramps down to the safe command"
+
+    def stop(self, reason):
+        """Like :meth:`disarm`, but final (``stopped``): the node is about to exit."""
+        if self.state == STOPPED or (self.state == DISARMING and self._disarm_to == STOPPED):
+            return
+        self._arm_pending = False
+        self._disarm_to = STOPPED
+        self._set_state(DISARMING, reason)
+
+    def _start_armed(self):
+        """At the first tick after arming: the schedule, T_e and the ramp start here."""
+        self._arm_pending = False
+        self.t_schedule = None                  # update_schedule: from this tick
+        self.t_switch = None                    # the start-up ramp (ramp_at_start)
+        self.measurement_t = None               # the newest queued measurement applies now
+        self.measurement_applied = None
+        self.kin_applied = None
+        self.last_learn_t = None
+        self._hold_since = None
+        mem = getattr(self.law, "memory", None)
+        if self.t_servo is not None:            # a re-arm
+            self.t_servo = None
+            if mem is not None and not mem.frozen:
+                mem.reset()
+                self._event("info", None, "re-armed: the learning memory was not frozen, its "
+                            "samples are dropped and T_e counts again")
+
+    def _newest_due(self, t):
+        """Return the newest queued measurement due at t (the older due ones are dropped)."""
+        due = t - self.cfg.vision_delay_s + 1e-9
+        queue = self.queue
+        while len(queue) > 1 and queue[1].t <= due:
+            queue.pop(0)
+        return queue[0] if queue and queue[0].t <= due else None
+
+    def _command_dt(self, t):
+        """Robot time since the last command for the rate limit (None: one nominal step)."""
+        last = self._t_cmd
+        if last is None:
+            return None
+        d = t - last
+        nominal = self.limiter.dt if self.limiter is not None else 1e-3
+        if d >= nominal * (1.0 - 1e-6):
+            return None
+        return d if d > 0.0 else 0.0
+
+    def safe_torque(self, q, dq, damping=True):
+        """Return (the safe command, g or None): zero, or g(q) (- K_d dq) with gravity."""
+        if not self.cfg.gravity_in_command or q is None:
+            return np.zeros(self.n), None
+        g = self.robot.gravity(q)
+        return (g - self.K_d * dq if damping and dq is not None else g.copy()), g
+
+    def safe_step(self, dt=None):
+        """Return one rate-limited step toward the safe command and whether it is reached.
+
+        At the last joint state, without damping (no velocity known): for a caller with no
+        joint state to answer (shutdown, errors).
+        """
+        tau, g = self.safe_torque(self.last_q, None, damping=False)
+        out = self._publish(tau, None, g, dt)
+        self._disarmed_if_safe(g is None)
+        return out, self._reached
+
+    def _not_armed(self, q, dq, dt):
+        """Return the command while not armed: the safe torque, ramped."""
+        self.out = None
+        tau, g = self.safe_torque(q, dq)
+        out = self._publish(tau, None, g, dt)
+        self._disarmed_if_safe(g is None)
+        return out
+
+    def _disarmed_if_safe(self, zero):
+        if self.state == DISARMING and self._reached:
+            self._set_state(self._disarm_to, "the command reached the safe torque (" +
+                            ("zero)" if zero else "g(q) plus damping)"))
+
     # -- the tick -------------------------------------------------------------------------
     def tick(self, t, q, dq):
         """Return the command for the joint state (t, q, dq); its values must be finite."""
         why = self._check_stamp(t)
+        dt_cmd = self._command_dt(t)
         if why is not None:
             self.counts["bad_js"] += 1
             self._event("warning", "stamp", why + ": holding")
-            return self._hold(q, dq, None, why, log=False)
+            if self.state != ARMED:
+                return self._not_armed(q, dq, dt_cmd)
+            return self._hold(q, dq, None, why, log=False, dt=dt_cmd)
+        self._t_cmd = t
         last = self.last_t
         dt = 1e-3 if last is None else min(t - last, 0.01)
         self.last_t = t
         self.last_q = q
         self.last_dq = dq
         self.buffer.push(t, q, dq)
-        self.update_schedule(t)
         cfg = self.cfg
+        if self.state == DISARMED and cfg.arming == "auto" and not self._ever_armed:
+            meas = self._newest_due(t)
+            if meas is not None and self.K is not None and \
+                    t - meas.t <= cfg.measurement_timeout_s:
+                self._set_state(ARMED, f"auto_arm: the measurement of t = "
+                                f"{meas.t - (t if self.t0 is None else self.t0):.3f} s is due")
+                self._arm_pending = True
+                self._armed_at = min(meas.t, t)
+        if self._arm_pending:
+            self._start_armed()
+        self.update_schedule(t)
+        if self.state != ARMED:
+            self._newest_due(t)                     # the queue keeps only the newest
+            return self._not_armed(q, dq, dt_cmd)
         if cfg.switch_ramp_s > 0 and self.t_switch is not None:
             self.law.set_gain_scale(min(1.0, (t - self.t_switch) / cfg.switch_ramp_s))
         kin = self.robot.kinematics(q)
@@ -609,7 +823,7 @@ class ControllerRuntime:
             self._apply_due(t)
         mt = self.measurement_t
         if mt is None or t - mt > cfg.measurement_timeout_s:
-            return self._hold(q, dq, kin, self._stale_reason(t))
+            return self._hold(q, dq, kin, self._stale_reason(t), dt=dt_cmd)
         law = self.law
         learns = law.learns
         x_prev = law.x_hat if learns else None
@@ -625,6 +839,9 @@ class ControllerRuntime:
             law.set_measurement_values(*comp.at(kin, x_prev))
         out = law.step(t - self.t0, q, dq, kin, dt)
         tau = out.tau
+        s = cfg.torque_scale
+        if s != 1.0:                                # a first run: the law's output scaled
+            tau = kin.g + s * (tau - kin.g) if cfg.gravity_in_command else s * tau
         if self.feedforward is not None:
             tau = tau + self.feedforward(dq)
         x = law.x_hat if learns else x_prev
@@ -633,7 +850,7 @@ class ControllerRuntime:
             if learns:
                 law.x_hat = x_prev                     # roll the estimate back
             return self._hold(q, dq, kin, "non-finite torque or estimate (estimate rolled "
-                              "back)")
+                              "back)", dt=dt_cmd)
         if learns and not self._in_box(x):
             law.x_hat = np.minimum(np.maximum(x, self.ws_lo), self.ws_hi)
             self.counts["clipped"] += 1
@@ -644,7 +861,7 @@ class ControllerRuntime:
         mem = getattr(law, "memory", None)
         if mem is not None and mem.frozen and not self._freeze_logged:
             self._log_freeze(mem)
-        return self._publish(tau, kin)
+        return self._publish(tau, kin, None, dt_cmd)
 
     _freeze_logged = False
     _ie_warned = False
@@ -726,16 +943,22 @@ class ControllerRuntime:
                         f"rho = {mem.rho:g}; Psi_e keeps collecting and freezes once it "
                         f"reaches rho")
 
-    def bad_joint_state(self, reason):
-        """Return the hold for an unusable joint state: damping on the last good one; logged."""
+    def bad_joint_state(self, reason, dt=None):
+        """Return the hold for an unusable joint state: damping on the last good one; logged.
+
+        ``dt``: the time since the last command for the rate limit (the state's stamp is
+        not known; None: one nominal step).
+        """
         self.counts["bad_js"] += 1
         self._event("warning", "bad_js:" + reason[:24], f"{reason}: holding (damping on the "
                     f"last good velocity)")
-        return self._hold(self.last_q, self.last_dq, None, reason, log=False)
+        if self.state != ARMED:
+            return self._not_armed(self.last_q, self.last_dq, dt)
+        return self._hold(self.last_q, self.last_dq, None, reason, log=False, dt=dt)
 
     _hold_since = None
 
-    def _hold(self, q, dq, kin, reason, log=True):
+    def _hold(self, q, dq, kin, reason, log=True, dt=None):
         self.counts["hold"] += 1
         if self._hold_since is None and self.last_t is not None:
             self._hold_since = self.last_t
@@ -747,22 +970,31 @@ class ControllerRuntime:
         if self.cfg.gravity_in_command and q is not None:
             g = kin.g if kin is not None else self.robot.gravity(q)
             tau = tau + g
-        return self._publish(tau, kin, g)
+        return self._publish(tau, kin, g, dt)
 
-    def _publish(self, tau, kin, g=None):
+    _reached = True                   # the last command was not rate limited
+
+    def _publish(self, tau, kin, g=None, dt=None):
         lim = self.limiter
+        hit = False
         if self.cfg.gravity_in_command:
             if g is None:
                 g = kin.g if kin is not None else None
             if g is None:
                 g = np.zeros(self.n)
             if lim is not None:                 # the rate limit starts from g(q), not 0
-                lim_tau, _ = lim(tau - g)
+                lim_tau, hit = lim(tau - g, dt)
                 tau = lim_tau + g
         elif lim is not None:
-            tau, _ = lim(tau)
-        if not math.isfinite(float(tau @ tau)):              # cannot happen; never send NaN
-            tau = np.zeros(self.n)
+            tau, hit = lim(tau, dt)
+        self._reached = not hit
+        if lim is not None and lim.rejected != self._rejected_seen:
+            self._rejected_seen = lim.rejected
+            self._event("warning", "limiter_nan", "non-finite torque into the limiter "
+                        "rejected: the previous command is sent again")
+        if not math.isfinite(float(tau @ tau)):              # never send NaN
+            tau = self.tau.copy() if math.isfinite(float(self.tau @ self.tau)) else \
+                np.zeros(self.n)
         self.tau = tau
         return tau
 

@@ -8,10 +8,15 @@ logic (schedule, measurement queue and gates, pairing by capture time, holds, de
 time jumps, T_e from the first servoing tick, limits) is the ROS-free
 :class:`~clhbvs_ros.core.runtime.ControllerRuntime`, which the offline simulator runs too.
 
+Arming: the node starts disarmed (the safe torque: zero, or g(q) plus damping when the
+robot does not add gravity; no learning; the schedule, T_e and the start-up ramp wait) and
+arms on ~/arm (std_srvs/Trigger) or, with auto_arm, at the first measurement; ~/disarm and
+SIGINT/SIGTERM ramp the command down to the safe torque. The state is on ~/state.
+
 Safety: no or stale measurement, NaN/inf anywhere, or a bad joint state -> hold (damping,
 plus g(q) when the robot does not add it), learning frozen; every command clamped to the
-torque limits and rate limited per message; each transition logged once. See
-docs/nodes.md "controller_node".
+torque limits and rate limited per unit of robot time (joint-state stamps); each
+transition logged once. See docs/nodes.md "controller_node".
 """
 
 import gc
@@ -24,8 +29,10 @@ import yaml
 from geometry_msgs.msg import PointStamped, PolygonStamped, TransformStamped, Vector3Stamped
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
 
 from clhbvs_ros.core.cl_hbvs import CLHBVSController, Gains
 from clhbvs_ros.core.latency import LatencyCompensator
@@ -35,12 +42,13 @@ from clhbvs_ros.core.plant import GazFriction
 from clhbvs_ros.core.robot_model import CameraMount
 from clhbvs_ros.core.robot_watchdog import RobotWatchdog
 from clhbvs_ros.core.runtime import (ControllerRuntime, rotation_from_quaternion,
-                                     RuntimeConfig)
+                                     RuntimeConfig, STOPPED)
 from clhbvs_ros.nodes.cdr import (CdrError, decode_names, float64_multiarray, is_little_endian,
                                   JointStateReader, JointStateSerializer, Vector3Serializer)
 from clhbvs_ros.nodes import scene_views
 from clhbvs_ros.nodes.common import (ConfigError, declare, hand_eye_rotation, reliable,
-                                     ROBOT_PARAMETERS, robot_model, run, stamp_ns, Throttle)
+                                     request_stop, ROBOT_PARAMETERS, robot_model, run,
+                                     stamp_ns, Throttle)
 from clhbvs_ros.lib.paths import resolve_config
 from clhbvs_ros.vision.reference import load_reference, ReferenceError
 
@@ -110,6 +118,10 @@ PARAMETERS = {
     "robot_frozen_s": (0.2, "joint states bit-identical for this long (wall) while commanding "
                        "more than 0.05 N m: the robot has stopped (franka_hardware after a "
                        "reflex) - one zero torque, no commands until they change; 0: off [s]"),
+    "auto_arm": (False, "false: start disarmed and wait for ~/arm (a real robot); true: arm "
+                 "at the first tick a measurement is due (simulation, config/controller.yaml)"),
+    "torque_scale": (1.0, "scale of tau_max and of the law's output (without g(q)), in (0, 1] "
+                     "(a first run on a real arm: 0.3)"),
     "executor": ("events", "rclpy executor: events (rclpy.experimental.EventsExecutor, "
                  "lower latency at 1 kHz) or single_threaded"),
     "learning_law": ("paper", "paper (eq. 30) or ie_hold: after IE the estimate drops the "
@@ -125,7 +137,7 @@ PARAMETERS = {
 READ_ONLY = {"joint_prefix", "robot_model", "ee_frame", "flange_T_camera.R",
              "flange_T_camera.t", "gravity_compensated_by_robot", "commands_topic",
              "joint_states_topic", "camera_info_topic", "transform_topic", "points_topic",
-             "executor"}
+             "executor", "auto_arm", "torque_scale"}
 #: ROS ranges of the scalar parameters (ParameterDescriptor, enforced at start)
 RANGES = {"kappa": (0.0, 1e6), "rho": (1e-12, 1e12), "T_e": (1e-3, 1e6), "tau_d": (1e-3, 1e6),
           "feature_index": (0, 99), "switch_period_s": (0.0, 1e6), "switch_ramp_s": (0.0, 60.0),
@@ -133,7 +145,8 @@ RANGES = {"kappa": (0.0, 1e6), "rho": (1e-12, 1e12), "T_e": (1e-3, 1e6), "tau_d"
           "stamp_confirm": (1, 1000), "vision_delay_s": (0.0, 1.0),
           "vision_wait_timeout_s": (1e-3, 60.0), "max_innovation_px": (1.0, 1e5),
           "max_innovation_log_alpha": (1e-3, 10.0), "diagnostics_every": (1, 100000),
-          "gradient_weight": (0.0, 1.0), "markers_rate_hz": (1e-3, 1000.0),
+          "gradient_weight": (0.0, 1.0), "torque_scale": (0.0, 1.0),
+          "markers_rate_hz": (1e-3, 1000.0),
           "marker_pixel_noise_px": (1e-6, 100.0)}
 
 
@@ -177,6 +190,17 @@ class ControllerNode(Node):
         self.pub_ew = self.create_publisher(Vector3Stamped, "clhbvs/e_omega", reliable(10))
         self.pub_x = self.create_publisher(PointStamped, "clhbvs/x_hat", reliable(10))
         self.pub_s = self.create_publisher(JointState, "clhbvs/scalars", reliable(10))
+        # the arming state, latched: a late subscriber (the recorder, run_robot.sh) gets it
+        self.pub_state = self.create_publisher(String, "~/state", QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.create_service(Trigger, "~/arm", self.on_arm)
+        self.create_service(Trigger, "~/disarm", self.on_disarm)
+        self._stopping = False                    # SIGINT/SIGTERM seen: ramping down
+        self._t_wall_cmd = None                   # wall time of the last command
+        # run(): on SIGINT/SIGTERM the executor goes on this long (the ramp down on the
+        # robot's joint states; ended as soon as the command is safe)
+        self.drain_s = 1.0
         self.rt.law.scene = scene_views.ScenePublisher(self, p, reliable(10), self.warn)
         # raw: the 1 kHz path parses the CDR bytes itself (clhbvs_ros.nodes.cdr)
         self.create_subscription(JointState, p["joint_states_topic"], self.on_joint_state,
@@ -208,7 +232,12 @@ class ControllerNode(Node):
         gc.freeze()
         self.log.info(f"controller_node: kappa = {self.ctl.gains.kappa}, references "
                       f"{p['reference_sequence']} every {p['switch_period_s']} s, gravity "
-                      f"{'by the robot' if self.robot_comp else 'in the command'}")
+                      f"{'by the robot' if self.robot_comp else 'in the command'}, "
+                      f"torque_scale = {p['torque_scale']:g} (tau_max "
+                      f"{np.round(self.limiter.tau_max, 3).tolist()} N m), "
+                      + ("auto_arm: arms at the first measurement" if p["auto_arm"] else
+                         f"disarmed: arm with {self.get_fully_qualified_name()}/arm"))
+        self._publish_state()
         self._drain()
 
     # -- configuration -----------------------------------------------------------------
@@ -239,6 +268,9 @@ class ControllerNode(Node):
             if tau_max[i] > TAU_MAX[i]:
                 raise ConfigError(f"parameter tau_max = {tau_max.tolist()}: tau_max[{i}] = "
                                   f"{tau_max[i]} exceeds the robot's limit {TAU_MAX[i]:g} N m")
+        scale = float(p["torque_scale"])
+        if not 0.0 < scale <= 1.0:
+            raise ConfigError(f"parameter torque_scale = {scale}: must be in (0, 1]")
         dtau_max = _vector(p, "dtau_max", 7, 0.0, float(DTAU_MAX.max()), open_lo=True)
         alpha_range = _vector(p, "alpha_range", 2, 0.0, math.inf, open_lo=True)
         if not alpha_range[0] < 1.0 < alpha_range[1]:
@@ -290,8 +322,9 @@ class ControllerNode(Node):
             alpha_range=(float(alpha_range[0]), float(alpha_range[1])),
             max_innovation_px=float(p["max_innovation_px"]),
             max_innovation_log_alpha=float(p["max_innovation_log_alpha"]), workspace=box,
-            gravity_in_command=not self.robot_comp, ramp_at_start=True)
-        self.limiter = TorqueLimiter(tau_max, dtau_max)
+            gravity_in_command=not self.robot_comp, ramp_at_start=True,
+            arming="auto" if p["auto_arm"] else "service", torque_scale=scale)
+        self.limiter = TorqueLimiter(tau_max * scale, dtau_max)
         normals = {name: ref.normal for name, ref in self.refs.items()}
         self.rt = ControllerRuntime(cfg, scene_views.SceneLaw(self.ctl, pixels, fi, normals),
                                     self.robot, pixels,
@@ -332,14 +365,22 @@ class ControllerNode(Node):
         self.log.info(f"loaded x_hat = {np.round(x, 4).tolist()} and {what} from {self.persist}")
 
     def on_shutdown(self):
-        """Publish a zero torque; save x_hat and the frozen memory when persistence is on.
+        """Ramp to the safe torque; save x_hat and the frozen memory when persistence is on.
 
         franka_ros2's forward controller applies the last command forever: the last one of
-        a stopping controller is zero (the robot then holds itself against gravity).
+        a stopping controller is the safe torque (zero: the robot holds itself against
+        gravity; g(q) where the robot does not add it), reached at the rate limit - on the
+        robot's joint states while they come (run() spins drain_s more after the signal),
+        else paced by the wall clock here.
         """
-        self._zero_torque("shutting down")
+        if self.rt.state != STOPPED:
+            self.rt.stop("shutting down")
+            self._ramp_on_wall_clock()
+        self._publish_state()
+        self._drain()
         try:
             self.pub_cmd.wait_for_all_acked(Duration(seconds=0.5))
+            self.pub_state.wait_for_all_acked(Duration(seconds=0.2))
         except Exception:                          # best effort: the node is going anyway
             pass
         if not self.persist:
@@ -354,6 +395,59 @@ class ControllerNode(Node):
         what = " and the frozen learning memory" if mem.frozen else \
             " (the learning memory was not frozen: not saved)"
         self.log.info(f"saved x_hat to {self.persist}{what}")
+
+    # -- arming ----------------------------------------------------------------------------
+    def on_arm(self, request, response):
+        """~/arm (std_srvs/Trigger): arm, or refuse with the reason in one line."""
+        ok, msg = self.rt.arm(f"{self.get_fully_qualified_name()}/arm called")
+        response.success, response.message = ok, msg
+        if not ok:
+            self.log.warning(f"arm refused: {msg}")
+        self._publish_state()
+        self._drain()
+        return response
+
+    def on_disarm(self, request, response):
+        """~/disarm (std_srvs/Trigger): ramp the command down to the safe torque."""
+        ok, msg = self.rt.disarm(f"{self.get_fully_qualified_name()}/disarm called")
+        response.success, response.message = ok, msg
+        self._publish_state()
+        self._drain()
+        return response
+
+    def _publish_state(self):
+        rt = self.rt
+        if rt.state_changed:
+            rt.state_changed = False
+            self.pub_state.publish(String(data=rt.state))
+
+    def _check_stop(self):
+        """After SIGINT/SIGTERM: start the ramp down; end the spin once it is done."""
+        if not self._stopping and getattr(self, "stop_requested", False):
+            self._stopping = True
+            self.rt.stop("shutting down (SIGINT/SIGTERM)")
+        if self._stopping:
+            if self.watchdog.stopped is not None and self.rt.state != STOPPED:
+                self._ramp_on_wall_clock()         # no joint states to ramp on
+            if self.rt.state == STOPPED:
+                self._publish_state()
+                self._drain()
+                request_stop(self)
+
+    def _ramp_on_wall_clock(self):
+        """Publish the ramp to the safe torque paced by the wall clock (1 ms per step).
+
+        For when the robot's joint states do not come (shutdown, a silent or stopped robot).
+        """
+        rt = self.rt
+        for _ in range(5000):                     # 87 N m at 1000 N m/s: 87 steps
+            tau, reached = rt.safe_step(self._wall_dt())
+            self.pub_cmd.publish(float64_multiarray(tau))
+            self._t_wall_cmd = time.monotonic()
+            if reached:
+                break
+            time.sleep(1e-3)
+        self._publish_state()
 
     # -- logging -------------------------------------------------------------------------
     def _drain(self):
@@ -479,16 +573,22 @@ class ControllerNode(Node):
     def on_callback_error(self, exc):
         """Handle an exception of a callback (also called by nodes.common's spin loop)."""
         self.warn("error", "callback_error", f"callback failed: {type(exc).__name__}: "
-                  f"{exc}; zero torque published")
-        self._zero_torque(None)
+                  f"{exc}; one step toward the safe torque published")
+        self._safe_step()
 
-    def _zero_torque(self, why):
-        """Publish one zero torque (the limiter starts again from zero); log why."""
-        self.pub_cmd.publish(float64_multiarray(np.zeros(7)))
-        if self.rt.limiter is not None:
-            self.rt.limiter.reset()
-        if why:
-            self.log.warning(f"zero torque published: {why}")
+    def _wall_dt(self):
+        """Return the wall time since the last command for the rate limit (<= 1 ms)."""
+        last = self._t_wall_cmd
+        return None if last is None else min(max(time.monotonic() - last, 0.0), 1e-3)
+
+    def _safe_step(self):
+        """Publish one step toward the safe torque, rate limited on the wall clock."""
+        try:
+            tau, _ = self.rt.safe_step(self._wall_dt())
+        except Exception:                          # g(q) failed too: hold the last command
+            tau = self.rt.tau
+        self.pub_cmd.publish(float64_multiarray(tau))
+        self._t_wall_cmd = time.monotonic()
 
     def _every_10_ms(self):
         """Timer: a deferred tick whose measurement came or timed out, then the watchdog."""
@@ -496,6 +596,7 @@ class ControllerNode(Node):
             self._check_deferred()
         finally:
             self._check_robot()             # also when the deferred tick failed
+            self._check_stop()
 
     def _check_robot(self):
         """Timer: a silent robot (no joint state for robot_silence_s) stops commanding."""
@@ -505,8 +606,10 @@ class ControllerNode(Node):
                 self._stop_commanding(why)
 
     def _stop_commanding(self, why):
-        self.log.error(f"{why}: zero torque published, no commands until the robot is back")
-        self._zero_torque(None)
+        safe = "zero torque" if self.robot_comp else "g(q)"
+        self.log.error(f"{why}: ramped to the safe torque ({safe}), no commands until the "
+                       f"robot is back")
+        self._ramp_on_wall_clock()
 
     def _on_joint_state(self, msg):
         """Compute and publish one command; never raises, never publishes NaN.
@@ -520,7 +623,7 @@ class ControllerNode(Node):
         try:
             state = self._parse(msg)
         except ValueError as exc:
-            if self.watchdog.stopped is None:
+            if self.watchdog.stopped is None:       # (its stamp unknown: one nominal step)
                 self._send(self.rt.bad_joint_state(str(exc)))
             self._drain()
             return
@@ -570,8 +673,12 @@ class ControllerNode(Node):
         if rt.reference_changed is not None:
             self.pub_ref.publish(String(data=rt.reference_changed))
             rt.reference_changed = None
+        if rt.state_changed:
+            self._publish_state()
         if rt.events:
             self._drain()
+        if self._stopping and rt.state == STOPPED:
+            request_stop(self)                     # the ramp down is done: exit now
         if rt.out is not None and self.ticks % self._diagnostics_every == 0:
             self._diagnostics(stamp, rt.out, rt.kin)
         if len(tick_us) > 20000:
@@ -584,7 +691,8 @@ class ControllerNode(Node):
         data = float64_multiarray(tau)                        # serialized (cdr.py)
         t_sent = time.perf_counter()
         self.pub_cmd.publish(data)
-        self.watchdog.commanded(time.monotonic(), tau)
+        self._t_wall_cmd = now = time.monotonic()
+        self.watchdog.commanded(now, tau)
         self.ticks += 1
         return t_sent
 

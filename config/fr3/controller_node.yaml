@@ -41,6 +41,8 @@ controller_node:
     joint_states_topic: franka/joint_states
     base_frame: fr3_link0
     executor: events
+    auto_arm: false
+    torque_scale: 1.0
     robot_silence_s: 0.1
     robot_frozen_s: 0.2
     camera_info_topic: camera/camera/color/camera_info
