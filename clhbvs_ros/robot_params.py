@@ -28,7 +28,7 @@ class RobotParamsError(ValueError):
 
 
 def taught_on(path):
-    """The ``# taught_on:`` mark of a reference pose file (None: no mark)."""
+    """Return the ``# taught_on:`` mark of a reference pose file (None: no mark)."""
     with open(path, encoding="utf-8") as f:
         m = TAUGHT_ON.search(f.read(4096))
     return m.group(1) if m else None

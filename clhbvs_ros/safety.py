@@ -34,7 +34,7 @@ import numpy as np
 
 
 def load_events(path):
-    """The sequence's transitions: list of dicts (event, text, wall, sim_t)."""
+    """Return the sequence's transitions: list of dicts (event, text, wall, sim_t)."""
     out = []
     with open(path, encoding="utf-8") as f:
         for line in f:
@@ -59,7 +59,7 @@ def _motion_mm(t, cam, t0, span=1.0):
 
 
 def figures(applied, events, bag=None):
-    """The safety figures (a dict for safety.json)."""
+    """Return the safety figures as a dict (the content of safety.json)."""
     t = applied["t"]
     dt_ms = float(np.median(np.diff(t))) * 1e3
     effort, torque, cam = applied["effort"], applied["applied"], applied["camera"]

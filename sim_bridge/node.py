@@ -469,8 +469,10 @@ class SimBridge(Node):
                     "was already active" if was else
                     "active: torque control, no torque until the first command")
             t = self.phys.time
-        log = self.get_logger().info if response.success else self.get_logger().error
-        log(f"t = {t:.3f} s: {response.message}")
+        if response.success:        # (rclpy: one severity per call site)
+            self.get_logger().info(f"t = {t:.3f} s: {response.message}")
+        else:
+            self.get_logger().error(f"t = {t:.3f} s: {response.message}")
         return response
 
     def _on_deactivate(self, request, response):
@@ -489,7 +491,7 @@ class SimBridge(Node):
         return response
 
     def _on_reflex(self, request, response):
-        """A reflex (e.g. a collision): what franka_hardware and controller_manager do."""
+        """Play a reflex (e.g. a collision): what franka_hardware and controller_manager do."""
         with self.lock:
             if self.hardware != "active":
                 response.success = False
@@ -542,8 +544,10 @@ class SimBridge(Node):
                             "activate)",
             "active": "hardware component was already active",
             "error": "the robot is in a reflex: action_server/error_recovery first"}[was]
-        log = self.get_logger().info if response.success else self.get_logger().error
-        log(f"controller_manager/hardware/activate: {response.message}")
+        if response.success:
+            self.get_logger().info(f"controller_manager/hardware/activate: {response.message}")
+        else:
+            self.get_logger().error(f"controller_manager/hardware/activate: {response.message}")
         return response
 
     def _error_throttled(self, text, key, period=1.0):

@@ -65,7 +65,7 @@ class EffortSwitch:
         return bool(res.ok if hasattr(res, "ok") else res.success), getattr(res, "message", "")
 
     def services(self, verb=None):
-        """The services this looks for (for messages); ``verb``: only that stand-in."""
+        """Return the services this looks for (for messages); ``verb``: only that stand-in."""
         names = [c.srv_name for v, c in self.standin.items() if verb in (None, v)]
         if self.switch is not None:
             names.insert(0, self.switch.srv_name)

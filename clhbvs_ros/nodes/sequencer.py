@@ -100,6 +100,7 @@ class Sequencer:
                                     "sim_t": self.sim_t}) + "\n")
 
     def call(self, client, what):
+        """Call a Trigger service; return its message or raise SequenceError."""
         if not client.wait_for_service(timeout_sec=SERVICE_WAIT_S):
             raise SequenceError(f"{what}: no service {client.srv_name}")
         future = client.call_async(self.trigger_type.Request())
@@ -112,6 +113,7 @@ class Sequencer:
         return res.message
 
     def switch_effort(self, verb):
+        """Activate or deactivate effort_controller; return how, or raise SequenceError."""
         if not self.spin(lambda: self.switch.ready() is not None, SERVICE_WAIT_S):
             raise SequenceError(f"{verb} effort_controller: no {self.switch.services()}")
         future, via = self.switch.call_async(verb)
@@ -124,14 +126,16 @@ class Sequencer:
         return f"via {via} ({message or 'ok'})"
 
     def state_is(self, *states):
+        """Return True when controller_node's last state is one of ``states``."""
         return (self.controller_state or "").split(":")[0].strip() in states
 
     def tripped(self):
+        """Return True once guard_node reported a trip."""
         return (self.guard_state or "").startswith("tripped")
 
 
 def run(args, stop):
-    """The sequence; ``stop()`` is true once SIGINT/SIGTERM came. Returns the exit code."""
+    """Run the sequence; ``stop()`` is true once SIGINT/SIGTERM came. Return the exit code."""
     s = Sequencer(args)
     s.transition("waiting", "for controller_node DISARMED, a measurement and the "
                  "controller manager")

@@ -212,7 +212,7 @@ class TeachReference(Node):
 
 
 def taught_on(node):
-    """'simulation' when sim_bridge is in the graph (its /ground_truth/scenario), else 'robot'."""
+    """Return 'simulation' when sim_bridge is in the graph (its ground truth), else 'robot'."""
     return "simulation" if node.count_publishers("/ground_truth/scenario") > 0 else "robot"
 
 
