@@ -9,8 +9,6 @@ import sys
 import numpy as np
 import pytest
 
-from clhbvs_ros.nodes.guard_node import command_violation
-
 TAU_MAX = [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]
 
 
@@ -25,6 +23,7 @@ TAU_MAX = [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]
     ([float("nan")] + [0.0] * 6, None, "not finite"),
 ])
 def test_guard_sees_torque_and_rate_violations(tau, previous, needle):
+    from clhbvs_ros.nodes.guard_node import command_violation
     why = command_violation(np.array(tau), previous, TAU_MAX, 1.0 + 1e-6)
     assert (why is None) if needle is None else (needle in why), why
 
@@ -243,3 +242,56 @@ def test_guard_deactivates_on_controller_sigkill_and_on_a_violation(ros_node, tm
     after = t > t_deact + 0.5
     cam = a["camera"][after]
     assert after.sum() > 200 and np.ptp(cam, axis=0).max() < 1e-4    # holds position
+
+
+# -- the first-run sequence through the FR3 pipeline (what run_robot.sh runs) ---------------
+
+def test_first_run_sequence_activates_arms_and_ends_in_a_hold(ros_node, tmp_path):
+    """controller_node disarmed, effort_controller inactive, guard_node on robot time; the
+    sequence (clhbvs_ros.nodes.sequencer) activates, arms and, at 1.5 s of sim time (its
+    Ctrl-C), disarms and deactivates: exit 0, every transition one line; over every command
+    the arm applied no step above 1 N m per ms, no torque at activation, and the arm holds
+    position after the deactivation."""
+    import json
+    from ros_helpers import domain_id, Proc
+    from test_fr3 import _fr3_pipeline
+    from clhbvs_ros.safety import figures, load_events
+    log = tmp_path / "applied.npz"
+    procs = _fr3_pipeline(tmp_path, bridge_args=("-p", f"applied_log:={log}",
+                                                 "-p", "effort_controller_active:=false",
+                                                 "-p", "lockstep_timeout_s:=10.0"),
+                          controller_args=("-p", "auto_arm:=false", "-p", "torque_scale:=0.3"))
+    procs.append(Proc("guard", "-p", "time_source:=robot", log_path=tmp_path / "guard.log"))
+    events = tmp_path / "sequence.jsonl"
+    seq = subprocess.run([sys.executable, "-m", "clhbvs_ros.nodes.sequencer", "--wait", "300",
+                          "--events", str(events), "--stop-at-sim-time", "1.5"],
+                         capture_output=True, text=True, timeout=900,
+                         env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id())))
+    try:
+        out = seq.stdout + seq.stderr
+        assert seq.returncode == 0, out + "\n".join(p.output()[-1500:] for p in procs)
+        from rosgraph_msgs.msg import Clock
+        clock = []
+        ros_node.create_subscription(Clock, "/clock", lambda m: clock.append(
+            m.clock.sec + 1e-9 * m.clock.nanosec), 10)
+        assert ros_node.spin(lambda: clock and clock[-1] > 2.8, 300.0), procs[0].output()
+    finally:
+        for p in procs:
+            p.stop()
+    lines = [ln for ln in seq.stdout.splitlines() if ln.startswith("run_sequence:")]
+    names = [ln.split(": ", 2)[1].split(", ")[-1] for ln in lines]
+    assert [n for n in names if n in ("ready", "activated", "armed", "stop", "disarmed",
+                                      "deactivated")] == \
+        ["ready", "activated", "armed", "stop", "disarmed", "deactivated"], lines
+    f = figures(np.load(log), load_events(events))
+    print("\n" + json.dumps({k: v for k, v in f.items() if k != "controller_manager_events"}))
+    assert f["max_step_Nm_per_ms"] <= 1.0 and f["torque_at_activation_Nm"] < 0.1, f
+    # stopped at 1.5 s, still servoing at speed: the hold brakes it within millimetres
+    # (demo_sim.sh --first-run --duration 15 stops a converged arm: 0.008 mm)
+    assert f["arm_motion_after_stop_mm"] < 5.0, f
+    a = np.load(log)
+    assert np.all(np.abs(a["effort"]) <= np.array(TAU_MAX) * 0.3 + 1e-9)   # torque_scale
+    t_deact = [t for t, what in json.loads(str(a["events"])) if what == "deactivated"][0]
+    after = a["t"] > t_deact + 0.2
+    assert after.sum() > 100 and not a["active"][after].any()
+    assert np.ptp(a["camera"][after], axis=0).max() < 1e-4, "no hold after deactivation"
