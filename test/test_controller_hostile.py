@@ -309,8 +309,9 @@ def test_messages_name_what_is_wrong(ros_node, tmp_path):
         info.k = [612.0, 0.0, 322.0, 0.0, 612.0, 234.0, 0.0, 0.0, 2.0]
         robot.info.publish(info)
         ros_node.spin(lambda: False, 0.2)
-        assert robot.state()
-        assert ctl.wait_for("holding (damping, learning frozen): invalid CameraInfo: k[8]=2.0",
+        assert ctl.wait_for("invalid CameraInfo: k[8]=2.0", 5.0), ctl.output()
+        assert robot.state()                           # (disarmed until a measurement)
+        assert ctl.wait_for("auto_arm waits: invalid CameraInfo: k[8]=2.0",
                             5.0), ctl.output()
         robot.camera_info()
         ros_node.spin(lambda: False, 0.2)

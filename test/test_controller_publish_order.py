@@ -14,7 +14,8 @@ def test_the_command_goes_out_before_the_scene_of_a_learned_image():
     from clhbvs_ros.nodes.controller_node import ControllerNode
     from clhbvs_ros.vision.reference import load_reference
     # every topic under a namespace of its own: nothing reaches a live graph
-    rclpy.init(args=["--ros-args", "-r", "__ns:=/test_publish_order"], domain_id=domain_id())
+    rclpy.init(args=["--ros-args", "-r", "__ns:=/test_publish_order", "-p", "auto_arm:=true"],
+               domain_id=domain_id())
     try:
         node = ControllerNode()
         events = []

@@ -771,6 +771,13 @@ class ControllerRuntime:
     def _not_armed(self, q, dq, dt):
         """Return the command while not armed: the safe torque, ramped."""
         self.out = None
+        if self.state == DISARMED and self.cfg.arming == "auto" and not self._ever_armed \
+                and self.last_t is not None:
+            why = self._stale_reason(self.last_t)      # why auto_arm waits, once per reason
+            key = "auto:" + _NUMBER.sub("#", why)
+            if key != self._held_key:
+                self._held_key = key
+                self._event("warning", None, f"disarmed (safe torque), auto_arm waits: {why}")
         tau, g = self.safe_torque(q, dq)
         out = self._publish(tau, None, g, dt)
         self._disarmed_if_safe(g is None)
