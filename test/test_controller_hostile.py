@@ -130,6 +130,7 @@ def test_bad_joint_state_hold_damps_with_the_last_good_velocity(ros_node, tmp_pa
     ctl = _controller(tmp_path)
     try:
         robot = _start(ros_node, ctl)
+        _servo(robot, 1)                               # a measurement: auto_arm arms
         assert robot.state(dq=0.3)
         for _ in range(30):
             assert robot.state(position=[float("nan")] + Q0[1:], dq=5.0)
@@ -309,8 +310,9 @@ def test_messages_name_what_is_wrong(ros_node, tmp_path):
         info.k = [612.0, 0.0, 322.0, 0.0, 612.0, 234.0, 0.0, 0.0, 2.0]
         robot.info.publish(info)
         ros_node.spin(lambda: False, 0.2)
-        assert robot.state()
-        assert ctl.wait_for("holding (damping, learning frozen): invalid CameraInfo: k[8]=2.0",
+        assert ctl.wait_for("invalid CameraInfo: k[8]=2.0", 5.0), ctl.output()
+        assert robot.state()                           # (disarmed until a measurement)
+        assert ctl.wait_for("auto_arm waits: invalid CameraInfo: k[8]=2.0",
                             5.0), ctl.output()
         robot.camera_info()
         ros_node.spin(lambda: False, 0.2)
