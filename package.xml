@@ -25,7 +25,8 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- Not in rosdep on every platform: pin (Pinocchio), mujoco, apriltag-python,
-       rosbags. scripts/setup_env.sh installs them from PyPI (scripts/requirements.txt). -->
+       rosbags, optuna (gain tuning, python -m clhbvs_ros.tune). scripts/setup_env.sh
+       installs them from PyPI (scripts/requirements.txt). -->
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>

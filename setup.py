@@ -41,6 +41,7 @@ setup(
             "simulate = clhbvs_ros.simulate:main_cli",
             "configure = clhbvs_ros.configure:main",
             "sweep = clhbvs_ros.sweep:main_cli",
+            "tune = clhbvs_ros.tune:main_cli",
             "sim_bridge = sim_bridge.node:main",
             "feature_node = clhbvs_ros.nodes.feature_node:main",
             "homography_node = clhbvs_ros.nodes.homography_node:main",

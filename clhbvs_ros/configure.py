@@ -3,7 +3,7 @@ r"""The nodes' parameter files from one scenario file (simulation and real robot
 Usage::
 
     python -m clhbvs_ros.configure SCENARIO --references DIR --out DIR \\
-        [--set NODE.PARAM=VALUE ...]
+        [--gains GAINS.yaml] [--set NODE.PARAM=VALUE ...]
 
 Writes ``controller_node.yaml``, ``feature_node.yaml``, ``homography_node.yaml``,
 ``sim_bridge.yaml`` and ``teach_reference.yaml`` (ROS 2 parameter files, for
@@ -14,6 +14,8 @@ reference pose files are the ones taught into ``--references`` (any ``*.yaml`` t
 holds a reference, matched by its ``reference.name`` to the scenario's references). The
 other parameters keep the values of the package's ``config/<node>.yaml``. ``--set`` overrides
 one parameter (YAML value), e.g. ``--set controller_node.joint_states_topic=/franka/joint_states``.
+``--gains`` replaces the controller's gains (and switch ramp) by those of a gains file written
+by ``python -m clhbvs_ros.tune`` (a controller_node parameter file of gains only).
 
 The package's own ``config/*.yaml`` are what this writes for ``config/scenarios/paper.yaml``
 with the references in ``config/`` (a test checks it). Exit codes: 0, 2 on bad input.
@@ -123,6 +125,35 @@ def parameters(scenario, scenario_path, references):
     return out
 
 
+#: the controller_node parameters a gains file (python -m clhbvs_ros.tune) may set
+GAIN_PARAMETERS = ("K_d", "K_p", "K_omega", "Gamma", "kappa", "rho", "T_e", "tau_d",
+                   "switch_ramp_s")
+
+
+def read_gains(path):
+    """Return the controller_node gains of a gains file; ConfigureError names a bad field."""
+    from clhbvs_ros.core.yaml_io import read_yaml
+    data = read_yaml(path, "gains", ConfigureError)
+    try:
+        values = data["controller_node"]["ros__parameters"]
+    except (TypeError, KeyError):
+        raise ConfigureError(f"--gains {path}: expected controller_node: ros__parameters: "
+                             f"{{K_p: ..., ...}}, got {data!r}"[:300]) from None
+    if not isinstance(values, dict):
+        raise ConfigureError(f"--gains {path}: controller_node.ros__parameters must be a "
+                             f"mapping, got {values!r}")
+    for key, value in values.items():
+        if key not in GAIN_PARAMETERS:
+            raise ConfigureError(f"--gains {path}: controller_node.{key} is not a gain "
+                                 f"(expected {', '.join(GAIN_PARAMETERS)})")
+        flat = value if isinstance(value, list) else [value]
+        if not flat or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                               for v in flat):
+            raise ConfigureError(f"--gains {path}: controller_node.{key} must be numbers, "
+                                 f"got {value!r}")
+    return dict(values)
+
+
 def apply_overrides(params, settings):
     """Apply ``NODE.PARAM=VALUE`` strings (VALUE as YAML) to ``params`` in place."""
     for item in settings:
@@ -166,6 +197,8 @@ def main(argv=None):
     ap.add_argument("--references", required=True,
                     help="directory of the taught reference pose files")
     ap.add_argument("--out", required=True, help="directory to write <node>.yaml into")
+    ap.add_argument("--gains", default=None, help="gains file of python -m clhbvs_ros.tune "
+                    "(replaces the scenario's gains)")
     ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                     help="override one parameter (repeatable)")
     args = ap.parse_args(argv)
@@ -173,6 +206,8 @@ def main(argv=None):
         scenario = load_scenario(args.scenario)
         refs = find_references(args.references, list(dict.fromkeys(scenario.sequence)))
         params = parameters(scenario, args.scenario, refs)
+        if args.gains:
+            params["controller_node"].update(read_gains(args.gains))
         apply_overrides(params, args.set)
         for path in write(params, args.out, args.scenario):
             print(f"wrote {path}")

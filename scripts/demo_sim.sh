@@ -11,7 +11,7 @@ usage() {
   cat <<'EOF'
 Usage: bash scripts/demo_sim.sh [--scenario FILE] [--controller cl|ad] [--duration S]
                                 [--out DIR] [--realtime] [--network] [--plant ideal|realistic]
-                                [--learning-law L]
+                                [--learning-law L] [--gains FILE]
   --scenario FILE   a scenario YAML (config/scenarios/*.yaml): its references are taught in
                     simulation into DIR/references, the nodes' parameter files written from
                     it into DIR/params, its schedule run. Default: the paper's scenario with
@@ -30,6 +30,8 @@ Usage: bash scripts/demo_sim.sh [--scenario FILE] [--controller cl|ad] [--durati
                     RealSense run (config/fr3/, scenario config/scenarios/fr3.yaml), against
                     the bridge's franka_ros2 profile (default: panda, the paper's set-up)
   --learning-law L  paper (eq. 30, default) or ie_hold (docs/design.md)
+  --gains FILE      gains.yaml of python -m clhbvs_ros.tune: the controller runs these gains
+                    and switch ramp instead of the scenario's (docs/tuning.md)
   --network         let other machines reach the nodes (ROS_AUTOMATIC_DISCOVERY_RANGE=
                     SUBNET); default LOCALHOST, on a private ROS_DOMAIN_ID (docs/security.md)
 Leaves DIR with bag/, fig5.png, run.csv, table.md (Table II analog from the run's own
@@ -40,6 +42,7 @@ die() { echo "demo_sim: error: $*" >&2; exit 2; }
 SCENARIO=""; CONTROLLER=cl; DURATION=""; OUT=""; MODE=lockstep; ROBOT=panda; GRAPH=local
 PLANT=ideal
 LAW=paper
+GAINS=""
 # Options: one case each; a new option sets a variable here and is used below.
 while [[ $# -gt 0 ]]; do
   case "$1" in
@@ -53,6 +56,7 @@ while [[ $# -gt 0 ]]; do
     --network) GRAPH=network; shift ;;
     --plant) PLANT="${2:-}"; [[ -n "$PLANT" ]] || die "--plant needs a name"; shift 2 ;;
     --learning-law) LAW="${2:-}"; shift 2 ;;
+    --gains) GAINS="${2:-}"; [[ -n "$GAINS" ]] || die "--gains needs a file"; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) die "unknown option '$1' (see --help)" ;;
   esac
@@ -66,6 +70,11 @@ fi
 case "$ROBOT" in panda|fr3) ;; *) die "--robot must be panda or fr3, got '$ROBOT'" ;; esac
 [[ $ROBOT == fr3 && -n "$SCENARIO" ]] && die "--robot fr3 runs config/fr3/ (scenario \
 config/scenarios/fr3.yaml); for another FR3 scene write its files with scripts/configure_fr3.sh"
+if [[ -n "$GAINS" ]]; then
+  [[ -f "$GAINS" ]] || die "--gains: no such file '$GAINS'"
+  GAINS="$(realpath "$GAINS")"
+  [[ $ROBOT == fr3 ]] && die "--gains: --robot fr3 runs the shipped config/fr3/ files"
+fi
 if [[ -n "$SCENARIO" ]]; then
   [[ -f "$SCENARIO" ]] || die "--scenario: no such file '$SCENARIO'"
   SCENARIO="$(realpath "$SCENARIO")"
@@ -110,7 +119,20 @@ PARAMS="$OUT/params"
 if [[ $ROBOT == fr3 ]]; then
   PARAMS="$CFG/fr3"      # the real robot's files, as shipped (written by scripts/configure_fr3.sh)
 else
-  python -m clhbvs_ros.configure "$SCENARIO" --references "$REFS" --out "$PARAMS" >/dev/null
+  GAINS_ARGS=(); [[ -n "$GAINS" ]] && GAINS_ARGS=(--gains "$GAINS")
+  python -m clhbvs_ros.configure "$SCENARIO" --references "$REFS" --out "$PARAMS" \
+    "${GAINS_ARGS[@]}" >/dev/null
+fi
+# the switch ramp: the demo's 0.5 s, or the tuned gains' own
+RAMP=0.5
+if [[ -n "$GAINS" ]]; then
+  RAMP=$(python -c "
+import sys
+from clhbvs_ros.configure import read_gains, ConfigureError
+try:
+    print(float(read_gains(sys.argv[1]).get('switch_ramp_s', 0.5)))
+except ConfigureError as exc:
+    sys.exit(f'demo_sim: error: {exc}')" "$GAINS") || exit 2
 fi
 # -- run-mode settings on top of the parameter files ---------------------------------------
 KAPPA=(); [[ $CONTROLLER == ad ]] && KAPPA=(-p kappa:=0.0)
@@ -158,7 +180,7 @@ start_node "$OUT/logs/feature_node.log" feature_node --ros-args --params-file "$
   "${WINDOW[@]}"
 start_node "$OUT/logs/homography_node.log" homography_node --ros-args --params-file "$PARAMS/homography_node.yaml"
 start_node "$OUT/logs/controller_node.log" controller_node --ros-args --params-file "$PARAMS/controller_node.yaml" \
-  "${KAPPA[@]}" "${SILENCE[@]}" "${FRICTION[@]}" -p "vision_delay_s:=$DELAY" -p switch_ramp_s:=0.5 \
+  "${KAPPA[@]}" "${SILENCE[@]}" "${FRICTION[@]}" -p "vision_delay_s:=$DELAY" -p "switch_ramp_s:=$RAMP" \
   -p "learning_law:=$LAW" -p publish_markers:=true \
   -p vision_wait_timeout_s:=5.0
 start_node "$OUT/logs/sim_bridge.log" sim_bridge --ros-args --params-file "$PARAMS/sim_bridge.yaml" \

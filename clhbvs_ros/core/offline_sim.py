@@ -19,7 +19,7 @@ from . import homography
 from .baselines import BASELINES
 from .cl_hbvs import CLHBVSController, Gains
 from .cramer_rao import CramerRaoBound
-from .geometry import project, rotation_error
+from .geometry import project, rotation_error, rotation_from_axis_angle
 from .latency import LatencyCompensator
 from .learning_law import ie_reached, LearningLaw
 from .limits import TorqueLimiter
@@ -121,13 +121,17 @@ class OfflineSimulation:
     learning_law : :class:`~clhbvs_ros.core.learning_law.LearningLaw` of CL-HBVS / Ad-HBVS
         (default: the paper's). With pixel noise, the Cramer-Rao bound of b_x from the
         images so far is recorded beside the error (series ``z_crb``, ``x_crb``).
+    hand_eye_error : ``(rotation vector [rad], translation [m])`` of the true camera mount
+        relative to the scenario's (the calibrated one the controller uses): the images
+        and the ground truth come from ``e_R_c expm([r]x)``, ``e_t_c + t``; None: exact.
 
     """
 
     def __init__(self, scenario, controller="cl", camera_rate_hz=None, pixel_noise=0.0,
                  seed=0, record_every=10, torque_limits=False, vision_delay_s=0.0,
                  switch_ramp_s=0.0, baseline_lambda=1.0, depth_scale=1.0, plant=None,
-                 latency_compensation=False, friction_compensation=False, learning_law=None):
+                 latency_compensation=False, friction_compensation=False, learning_law=None,
+                 hand_eye_error=None):
         if controller not in CONTROLLERS:
             raise ValueError(f"unknown controller {controller!r} (expected one of "
                              f"{', '.join(CONTROLLERS)})")
@@ -160,7 +164,12 @@ class OfflineSimulation:
         self.dt = float(self.mj_model.opt.timestep)
         self.flange_id = self.mj_model.body(scenario.ee_frame).id
         self.robot = RobotModel(scenario.model_path, scenario.ee_frame)
-        self.mount = CameraMount(scenario.e_R_c, scenario.e_t_c)
+        self.mount = CameraMount(scenario.e_R_c, scenario.e_t_c)     # the controller's
+        self.true_mount = self.mount                                   # the camera's
+        if hand_eye_error is not None:
+            rvec, dt_m = (np.asarray(v, dtype=float).reshape(3) for v in hand_eye_error)
+            self.true_mount = CameraMount(scenario.e_R_c @ rotation_from_axis_angle(rvec),
+                                          scenario.e_t_c + dt_m)
         self.kinematic = controller in BASELINES
         self.depth_scale = float(depth_scale)
         if self.kinematic:
@@ -179,7 +188,7 @@ class OfflineSimulation:
         """(c_R_b, c_t_b) from MuJoCo's current kinematics (ground truth)."""
         d = self.mj_data
         b_R_e = d.xmat[self.flange_id].reshape(3, 3)
-        return self.mount.world_in_camera(b_R_e, d.xpos[self.flange_id])
+        return self.true_mount.world_in_camera(b_R_e, d.xpos[self.flange_id])
 
     def teach(self, name, q):
         """Teach a reference image by placing the arm at q (teach by showing)."""
@@ -242,7 +251,7 @@ class OfflineSimulation:
             max(1, int(round(1.0 / (self.camera_rate_hz * self.dt))))
         rec = self.record_every
         n_rec = n_ticks // rec + 1
-        keys = ("u_r", "v_r", "alpha", "z_r", "lambda_min", "in_view",
+        keys = ("u_r", "v_r", "alpha", "z_r", "lambda_min", "in_view", "view_margin",
                 "u_err_true", "v_err_true", "rot_err_true", "alpha_true", "ie", "corner_err")
         S = {k: np.full(n_rec, np.nan) for k in keys}
         S["q"] = np.full((n_rec, 7), np.nan)
@@ -258,6 +267,8 @@ class OfflineSimulation:
             if self.pixel_noise > 0 and not self.kinematic else None
         crb_cov = np.full((n_rec, 3, 3), np.nan)
         taus = np.empty((n_ticks + 1, 7))
+        tau_cmd_max = np.zeros(7)      # |tau - g(q)|: what the robot's limits apply to
+        margin = np.nan                # of the last frame: corners' distance to the border
         W, Hh = sc.image_size
         if self.limiter is not None:
             self.limiter.reset()
@@ -303,6 +314,9 @@ class OfflineSimulation:
                     p_all = p_all + self.rng.normal(0.0, self.pixel_noise, p_all.shape)
                 in_view = bool(np.all(c_x[:, 2] > 0) and np.all(p_all >= 0)
                                and np.all(p_all[:, 0] <= W - 1) and np.all(p_all[:, 1] <= Hh - 1))
+                margin = float(min(p_all.min(), W - 1 - p_all[:, 0].max(),
+                                   Hh - 1 - p_all[:, 1].max())) if np.all(c_x[:, 2] > 0) \
+                    else -math.inf
                 R_prior = c_R_b @ ref.c_R_b.T if tracker.n_r is None else None
                 try:
                     hres = tracker.update(p_all, R_prior=R_prior)
@@ -348,6 +362,8 @@ class OfflineSimulation:
                     except ReconstructionError:
                         corner_err = np.nan
             taus[k] = tau
+            if rt.kin is not None:
+                np.maximum(tau_cmd_max, np.abs(tau - rt.kin.g), out=tau_cmd_max)
             out = rt.out
             if k % rec == 0:             # raw samples; derived series after the loop
                 i = k // rec
@@ -362,6 +378,7 @@ class OfflineSimulation:
                 if applied is not None:
                     S["alpha"][i], S["in_view"][i] = applied.alpha, frames[applied.t][0]
                 S["z_r"][i] = ref.z_r
+                S["view_margin"][i] = margin
                 # ground truth of the image errors now (the measured ones are delayed)
                 mujoco.mj_kinematics(m, d)
                 c_R_b_now, c_t_b_now = self.camera_pose_true()
@@ -407,6 +424,7 @@ class OfflineSimulation:
         result.metrics["latency_compensation"] = comp is not None
         result.metrics["friction_compensation"] = self.friction_model is not None
         result.metrics["holds"] = rt.counts["hold"]
+        result.metrics["max_abs_tau_command"] = [float(v) for v in tau_cmd_max]
         result.events = events
         if self.limiter is not None:
             result.metrics["torque_clamps"] = self.limiter.counts.torque.tolist()
@@ -426,7 +444,7 @@ class OfflineSimulation:
             data.qpos[:] = q_hist[i]
             mujoco.mj_kinematics(self.mj_model, data)
             b_R_e = data.xmat[self.flange_id].reshape(3, 3)
-            c_R_b, c_t_b = self.mount.world_in_camera(b_R_e, data.xpos[self.flange_id])
+            c_R_b, c_t_b = self.true_mount.world_in_camera(b_R_e, data.xpos[self.flange_id])
             acc = acc + project(sc.K, sc.corners_world @ c_R_b.T + c_t_b)
         return acc / picks.size
 
@@ -434,10 +452,13 @@ class OfflineSimulation:
         """Fill the derived series (errors, depths, Lyapunov V) from the raw samples."""
         sc, mount = self.sc, self.mount
         # z = k_3^T c_R_e b_R_e^T (b_x - b_t_c), b_t_c = b_t_e + b_R_e e_t_c    (7), (8)
+        # (z with the true camera mount, z_hat with the controller's)
         b_t_c = t_e + R_e @ mount.e_t_c
         k3c = sc.K[2] @ mount.c_R_e
+        true = self.true_mount
         x_true = sc.x_true
-        S["z"] = np.einsum("j,nkj,nk->n", k3c, R_e, x_true - b_t_c)
+        S["z"] = np.einsum("j,nkj,nk->n", sc.K[2] @ true.c_R_e, R_e,
+                           x_true - (t_e + R_e @ true.e_t_c))
         S["z_hat"] = np.einsum("j,nkj,nk->n", k3c, R_e, S["x_hat"] - b_t_c)
         x_tilde = S["x_hat"] - x_true
         S["x_err"] = np.sqrt((x_tilde ** 2).sum(axis=1))
