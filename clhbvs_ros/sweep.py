@@ -458,6 +458,17 @@ def _run_metrics(sim, sc, res):
 # --------------------------------------------------------------------------------------
 # Streaming the results
 # --------------------------------------------------------------------------------------
+def read_complete_lines(path):
+    """Return the bytes of ``path`` up to its last newline, cutting a torn last line off."""
+    with open(path, "rb") as f:
+        raw = f.read()
+    if raw and not raw.endswith(b"\n"):        # killed mid-line: keep the complete lines
+        raw = raw[:raw.rfind(b"\n") + 1]
+        with open(path, "wb") as f:
+            f.write(raw)
+    return raw
+
+
 class ResultsFile:
     """results.csv, appended one flushed row at a time; a torn last line is dropped."""
 
@@ -476,12 +487,7 @@ class ResultsFile:
             self.f.flush()
 
     def _load(self):
-        with open(self.path, "rb") as f:
-            raw = f.read()
-        if raw and not raw.endswith(b"\n"):        # killed mid-row: keep the complete rows
-            raw = raw[:raw.rfind(b"\n") + 1]
-            with open(self.path, "wb") as f:
-                f.write(raw)
+        raw = read_complete_lines(self.path)
         if not raw:
             return
         reader = csv.DictReader(io.StringIO(raw.decode("utf-8")))

@@ -215,8 +215,8 @@ def run_figures(sim, res, tau_max):
 class Limits:
     """The hard constraints of a study (bounds of the CLI options)."""
 
-    def __init__(self, view_margin_px=5.0, max_saturation=0.05, tau_peak=0.5,
-                 depth_goal_mm=1.0, pixel_goal_px=0.3):
+    def __init__(self, view_margin_px=2.0, max_saturation=0.05, tau_peak=0.5,
+                 depth_goal_mm=10.0, pixel_goal_px=0.5):
         self.view_margin_px = float(view_margin_px)
         self.max_saturation = float(max_saturation)
         self.tau_peak = float(tau_peak)
@@ -322,13 +322,8 @@ class RunCache:
         self.path = path
         self.runs = {}
         if os.path.exists(path):
-            with open(path, "rb") as f:
-                raw = f.read()
-            if raw and not raw.endswith(b"\n"):           # killed mid-line
-                raw = raw[:raw.rfind(b"\n") + 1]
-                with open(path, "wb") as f:
-                    f.write(raw)
-            for line in raw.decode("utf-8").splitlines():
+            from .sweep import read_complete_lines
+            for line in read_complete_lines(path).decode("utf-8").splitlines():
                 if line.strip():
                     r = json.loads(line)
                     self.runs[r["key"]] = r
@@ -690,19 +685,12 @@ def least_violation(study):
 # CLI
 # --------------------------------------------------------------------------------------
 def _num(name, raw, minimum=None, integer=False, positive=False):
+    """Check a number option as the sweep does; raise TuneError."""
+    from .sweep import _num as check, StudyError
     try:
-        v = int(raw) if integer else float(raw)
-    except (TypeError, ValueError):
-        raise TuneError(f"{name}: expected {'an integer' if integer else 'a number'}, "
-                        f"got {raw!r}") from None
-    if integer and float(raw) != v or not math.isfinite(v):
-        raise TuneError(f"{name}: expected {'an integer' if integer else 'a finite number'}, "
-                        f"got {raw!r}")
-    if minimum is not None and v < minimum:
-        raise TuneError(f"{name}: must be >= {minimum}, got {raw!r}")
-    if positive and v <= 0:
-        raise TuneError(f"{name}: must be > 0, got {raw!r}")
-    return v
+        return check(name, raw, minimum=minimum, integer=integer, positive=positive)
+    except StudyError as exc:
+        raise TuneError(str(exc)) from None
 
 
 def build_parser():
@@ -734,12 +722,12 @@ def build_parser():
                     "the torque limits (default 0.5)")
     ap.add_argument("--max-saturation", default="0.05", help="largest fraction of ticks a "
                     "joint's command may be clamped (torque or rate; default 0.05)")
-    ap.add_argument("--view-margin", default="5", help="tag corners at least this far inside "
-                    "the image [px] (default 5)")
-    ap.add_argument("--depth-goal", default="1.0", help="|z - z_hat| at each segment's end "
-                    "[mm] (default 1)")
-    ap.add_argument("--pixel-goal", default="0.3", help="pixel error at each segment's end "
-                    "[px] (default 0.3)")
+    ap.add_argument("--view-margin", default="2", help="tag corners at least this far inside "
+                    "the image [px] (default 2)")
+    ap.add_argument("--depth-goal", default="10", help="|z - z_hat| at each segment's end "
+                    "[mm] (default 10: a hand-eye error biases z_hat by millimetres)")
+    ap.add_argument("--pixel-goal", default="0.5", help="true pixel error at each segment's "
+                    "end [px] (default 0.5)")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     return ap
 

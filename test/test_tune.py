@@ -67,7 +67,8 @@ def test_short_study_writes_outputs_and_resumes(tmp_path):
     complete = [t for t in after if t.state.name == "COMPLETE"]
     assert len(complete) == 3 and complete[2].params == lost_params
     # another study's settings in the same directory are refused
-    r = tune(*SHORT[:-2], "--seed", "4", "--quiet", "--trials", "5", "--out", out, "--resume")
+    other_seed = ["4" if a == "3" else a for a in SHORT]
+    r = tune(*other_seed, "--trials", "5", "--out", out, "--resume")
     assert r.returncode == 2 and "different study" in r.stderr
 
 
