@@ -31,7 +31,8 @@
   <exec_depend>python3-mujoco-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <!-- No rosdep key: apriltag-python (the AprilTag 3 detector) and dask[distributed]
-       (the sweep executable). docs/install.md installs them with pip. -->
+       (the sweep executable), optuna (the tune executable). docs/install.md installs
+       them with pip. -->
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
