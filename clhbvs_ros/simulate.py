@@ -117,29 +117,18 @@ def _check_output(option, path, plot=False):
     Creates the missing parent folders (as writing would); a plot's extension must be a
     format matplotlib writes.
     """
-    if os.path.isdir(path):
-        raise ValueError(f"{option}: {path!r} is a directory (give a file)")
+    from clhbvs_ros.lib.paths import check_writable
     if plot:
         from matplotlib.backend_bases import FigureCanvasBase
         ext = os.path.splitext(path)[1].lower().lstrip(".")
         formats = FigureCanvasBase.get_supported_filetypes()
-        if ext not in formats:
+        if ext not in formats and not os.path.isdir(path):
             raise ValueError(f"{option}: {path!r} has extension {ext!r}, not an image format "
                              f"(one of {', '.join(sorted(formats))})")
-    d = os.path.dirname(os.path.abspath(path))
     try:
-        os.makedirs(d, exist_ok=True)
-    except OSError as exc:
-        raise ValueError(f"{option}: cannot create the folder of {path!r} "
-                         f"({exc.strerror})") from None
-    existed = os.path.exists(path)
-    try:
-        with open(path, "a", encoding="utf-8"):
-            pass
-    except OSError as exc:
-        raise ValueError(f"{option}: {path!r} is not writable ({exc.strerror})") from None
-    if not existed:
-        os.remove(path)
+        check_writable(path)
+    except ValueError as exc:
+        raise ValueError(f"{option}: {exc}") from None
 
 
 def main(argv=None):

@@ -30,9 +30,16 @@ def test_bench_script_smoke_writes_the_report(tmp_path):
     sections = {row["section"] for row in data["rows"]}
     assert sections == {"core", "vision", "ROS", "simulation", "CPU", "studies",
                         "closed loop", "latency"}
+    accuracy = ("R_tilde error vs pixel noise", "tag corner error vs ground truth",
+                "R_tilde from detected corners vs truth", "alpha_1 = z_r / z from detected")
     for row in data["rows"]:
         assert row["goal"], f"figure without a goal: {row['figure']}"
-        assert row["met"] in (True, False), row
+        assert isinstance(row["met"], bool), row
+        # accuracy does not depend on the machine's load (timings do): the README's
+        # figures of it must be met in every run
+        if row["figure"].startswith(accuracy):
+            assert row["met"], row
+    assert sum(row["figure"].startswith(accuracy) for row in data["rows"]) >= 4
     assert "ViSP" in report                      # measured, or skipped with the note
     runs = data["extra"]["closed_loop"]["runs"]
     assert [r["controller"] for r in runs][:4] == ["CL-HBVS", "Ad-HBVS", "2.5-D VS", "IBVS"]

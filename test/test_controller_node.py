@@ -66,7 +66,10 @@ def test_closed_loop_first_segment_through_ros(ros_node, tmp_path):
         s24 = scal[int(np.argmin(np.abs(np.array([s[0] for s in scal]) - 24.0)))][1]
         print(f"\n||x~|| < 1 cm from t = {converged:.2f} s; at 24 s: u~ = {evs[i24][1]:+.3f} px, "
               f"v~ = {evs[i24][2]:+.3f} px, alpha = {s24['alpha']:.5f}, ||x~|| = {err[-1]:.2e} m")
-        assert converged < 5.0
+        # the README's figure: ||x~|| < 1 cm from 1.60 s (goal 5 s); and the estimate at
+        # the end of the segment, the depth with it
+        assert converged < 1.65
+        assert err[-1] < 1e-3, err[-1]
         assert abs(evs[i24][1]) < 1.0 and abs(evs[i24][2]) < 1.0
         assert abs(1.0 - s24["alpha"]) < 2e-3
     finally:

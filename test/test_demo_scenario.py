@@ -82,8 +82,10 @@ def test_tilted_scene_converges_through_ros(tilted_run):
     z, z_hat, dz_mm, u, v = (float(c) for c in row[2:7])
     print(f"\ntilted scene through ROS at 24 s: z {z:.4f} m, |z - z_hat| {dz_mm:.3f} mm, "
           f"u~ {u:+.3f} px, v~ {v:+.3f} px")
-    assert dz_mm < 1.0
-    assert abs(u) < 2.0 and abs(v) < 2.0
+    # the README's figures (lockstep: the same run every time): |z - z_hat| 0.04 mm,
+    # |u~|, |v~| <= 0.99 px at 24 s
+    assert dz_mm < 0.05
+    assert abs(u) < 0.995 and abs(v) < 0.995
     assert "real-time factor" in stdout
 
 

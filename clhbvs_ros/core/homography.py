@@ -99,6 +99,47 @@ def _check_points(p, p_r):
     return p, p_r
 
 
+#: The smallest side of an image quad a tag detection can give [px]: below it the corners
+#: are no tag's (a 1e-4 px quad gave alpha = 0).
+MIN_SIDE_PX = 2.0
+
+
+def check_rigid_image(p, p_r, min_side_px=MIN_SIDE_PX):
+    """Raise HomographyError when no rigid motion of the reference can give pixels ``p``.
+
+    A camera that moves rigidly and keeps the planar target in front of it sees the
+    target's polygon with the reference image's orientation, and a convex one convex (a
+    projective map with the whole polygon in front of the camera keeps both): every turn
+    Q_i -> Q_i+1 -> Q_i+2 of ``p`` must have the sign of the reference's. A reversed or
+    mirrored corner order, or two corners swapped, fail it; so does a quad with a side
+    shorter than ``min_side_px``.
+    """
+    p = np.asarray(p, dtype=float)
+    p_r = np.asarray(p_r, dtype=float)
+    n = p.shape[0]
+    sides = np.linalg.norm(p - np.roll(p, -1, axis=0), axis=1)
+    if not sides.min() >= min_side_px:
+        i = int(np.argmin(sides))
+        raise HomographyError(f"quad too small for a tag's image (a side under "
+                              f"{min_side_px:g} px): corners Q{i + 1}, Q{(i + 1) % n + 1} are "
+                              f"{sides[i]:.3g} px apart")
+
+    def turns(q):
+        a, b = np.roll(q, -1, axis=0) - q, np.roll(q, -2, axis=0) - np.roll(q, -1, axis=0)
+        return np.sign(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+
+    t, t_r = turns(p), turns(p_r)
+    area = float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
+    area_r = float(np.sum(p_r[:, 0] * np.roll(p_r[:, 1], -1) - np.roll(p_r[:, 0], -1) * p_r[:, 1]))
+    if area * area_r <= 0:
+        raise HomographyError("mirrored corner order: the quad turns the other way than the "
+                              "reference's: no rigid motion of the target gives it")
+    if n == 4 and np.all(t_r == t_r[0]) and not np.all(t == t_r[0]):
+        raise HomographyError("corners not a convex quad in the reference's order (two "
+                              "corners swapped?): no rigid motion of the target gives "
+                              "it")
+
+
 def _normalise(q):
     """Hartley normalisation of (N, 2) points given as a list of [x, y].
 
@@ -420,7 +461,7 @@ def synthetic_homography(R, t_d, n):
 __all__ = ["HomographyError", "AmbiguousDecomposition", "HomographySolution", "HomographyResult",
            "estimate_projective_homography", "euclidean_homography", "decompose",
            "visible_solutions", "select_solution", "compute", "refine_with_normal",
-           "synthetic_homography"]
+           "synthetic_homography", "check_rigid_image"]
 
 
 class HomographyTracker:
@@ -466,7 +507,13 @@ class HomographyTracker:
         self.n_known = self.n_r if self.refine_with_known_normal else None
 
     def update(self, p, R_prior=None):
-        """Decompose the homography of the current pixels p (N, 2); return HomographyResult."""
+        """Decompose the homography of the current pixels p (N, 2); return HomographyResult.
+
+        Pixels no rigid motion of the reference can give are refused first
+        (:func:`check_rigid_image`).
+        """
+        p, _ = _check_points(p, self.p_r)
+        check_rigid_image(p, self.p_r)
         res = compute(p, self.p_r, self.K, n_prior=self.n_r, R_prior=R_prior,
                       n_known=self.n_known)
         if res.reprojection_rms_px > self.max_reprojection_px:

@@ -157,9 +157,9 @@ class CompositeLearningMemory:
         return self._Psi @ x_hat - self._Phi_y
 
     def state(self):
-        """Return a dict (Psi_e, Phi_y, frozen) for persistence."""
+        """Return a dict for persistence: Psi_e, Phi_y, frozen and its rho, tau_d, T_e."""
         return {"Psi_e": self._Psi.tolist(), "Phi_y": self._Phi_y.tolist(),
-                "frozen": self.frozen}
+                "frozen": self.frozen, "rho": self.rho, "tau_d": self.tau_d, "T_e": self.T_e}
 
     def load_state(self, state):
         """Restore a frozen memory saved with :meth:`state` (raises ValueError if invalid).
@@ -180,6 +180,18 @@ class CompositeLearningMemory:
             raise ValueError(f"Psi_e = {Psi.tolist()} is not symmetric")
         if np.linalg.eigvalsh(Psi)[0] < -1e-9 * scale:
             raise ValueError(f"Psi_e = {Psi.tolist()} is not positive semi-definite")
+        for name in ("rho", "tau_d", "T_e"):      # the memory is frozen under these
+            mine = getattr(self, name)
+            saved = state.get(name)
+            if saved is None:
+                raise ValueError(f"memory has no {name}: it cannot be checked against this "
+                                 f"controller's {name} = {mine:g}; not loaded")
+            if not (isinstance(saved, (int, float)) and not isinstance(saved, bool) and
+                    (float(saved) == mine or
+                     abs(float(saved) - mine) <= 1e-9 * max(abs(mine), abs(saved)))):
+                raise ValueError(f"memory {name} = {saved!r}: it was frozen under {name} = "
+                                 f"{saved!r}, this controller has {name} = {mine:g}; not "
+                                 f"loaded")
         self._samples = deque()
         self._Psi = 0.5 * (Psi + Psi.T)
         self._Phi_y = Phi_y

@@ -585,8 +585,14 @@ class ControllerRuntime:
         return False
 
     # -- the tick -------------------------------------------------------------------------
+    joint_bounds = None       # a core.joint_bounds.JointBounds: hold beyond them
+
     def tick(self, t, q, dq):
         """Return the command for the joint state (t, q, dq); its values must be finite."""
+        if self.joint_bounds is not None:
+            why = self.joint_bounds.check(q, dq)
+            if why is not None:                   # never learned, never in the buffer
+                return self.bad_joint_state(why)
         why = self._check_stamp(t)
         if why is not None:
             self.counts["bad_js"] += 1

@@ -63,16 +63,30 @@ class Scenario:
 
 
 def _get(d, path):
+    """Return the field at ``path``: dotted names, or a tuple of keys.
+
+    A key of a tuple may hold a dot or be a number, as a reference's name may.
+    """
     node = d
-    for key in path.split("."):
+    keys = path if isinstance(path, tuple) else path.split(".")
+    for key in keys:
         if not isinstance(node, dict) or key not in node:
-            raise ScenarioError(f"missing field '{path}'")
+            raise ScenarioError(f"missing field '{_label(path)}'")
         node = node[key]
     return node
 
 
+def _label(path):
+    """Return the field's name in messages: ``references.1``, ``references.'pose.1'``."""
+    if not isinstance(path, tuple):
+        return path
+    return ".".join(k if isinstance(k, str) and "." not in k and k else repr(k)
+                    for k in path)
+
+
 def _vector(d, path, n=None, positive=False):
     raw = _get(d, path)
+    path = _label(path)
     try:
         v = np.asarray(raw, dtype=float)
     except (TypeError, ValueError):
@@ -172,7 +186,10 @@ def parse_scenario(data, base_dir="."):
     if not isinstance(refs_raw, dict) or not refs_raw:
         raise ScenarioError(f"field 'references' must map names to joint vectors, "
                             f"got {refs_raw!r}")
-    references = {str(k): _vector(s, f"references.{k}", 7) for k in refs_raw}
+    references = {str(k): _vector(s, ("references", k), 7) for k in refs_raw}
+    if len(references) != len(refs_raw):
+        raise ScenarioError(f"field 'references': two names are the same as text "
+                            f"({list(refs_raw)})")
     sequence = _get(s, "schedule.sequence")
     if not isinstance(sequence, list) or not sequence:
         raise ScenarioError(f"field 'schedule.sequence' must be a list of reference names, "
@@ -249,7 +266,8 @@ def check_robot_and_views(sc):
     data = mujoco.MjData(model)
     ee = model.body(sc.ee_frame).id
     W, H = sc.image_size
-    poses = [("robot.q0", sc.q0)] + [(f"references.{k}", q) for k, q in sc.references.items()]
+    poses = [("robot.q0", sc.q0)] + [(_label(("references", k)), q)
+                                     for k, q in sc.references.items()]
     for field, q in poses:
         out = [i for i in range(7) if not lo[i] <= q[i] <= hi[i]]
         if out:

@@ -39,3 +39,25 @@ def resolve_config(path):
     if os.path.isabs(path) or os.path.isfile(path):
         return path
     return config_path(path)
+
+
+def check_writable(path):
+    """Raise ValueError (naming the path and the reason) unless a file can be written there.
+
+    Creates the missing parent folders (as writing would); leaves no file behind.
+    """
+    if os.path.isdir(path):
+        raise ValueError(f"{path!r} is a directory (give a file)")
+    d = os.path.dirname(os.path.abspath(path))
+    try:
+        os.makedirs(d, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"cannot create the folder of {path!r} ({exc.strerror})") from None
+    existed = os.path.exists(path)
+    try:
+        with open(path, "a", encoding="utf-8"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"{path!r} is not writable ({exc.strerror})") from None
+    if not existed:
+        os.remove(path)

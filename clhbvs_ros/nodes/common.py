@@ -103,12 +103,18 @@ def declare(node, parameters, read_only=(), ranges=None):
     Names in ``read_only`` can be set at start (parameter file, -p) but not changed later.
     ``ranges`` maps scalar parameter names to (min, max): a ROS FloatingPointRange /
     IntegerRange in the descriptor (seen by ``ros2 param describe``, enforced by ROS); a
-    value outside it is refused at start with one line.
+    value outside it is refused at start with one line. ``parameters`` is all the node
+    has: a name given for it (``-p``, a parameter file) that it does not declare is refused
+    with the closest known name, and so is a value of the wrong type in any of the
+    ``--params-file`` files (ROS keeps the first file's value when a later one changes the
+    type, without a word).
     """
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
     values = {}
     ranges = ranges or {}
     overrides = getattr(node, "_parameter_overrides", {})
+    _refuse_unknown(node, overrides, parameters)
+    _check_param_files(node, parameters)
     for name, (default, desc) in parameters.items():
         if name in overrides:
             overrides[name] = _float_if_wanted(overrides[name], default)
@@ -130,10 +136,8 @@ def declare(node, parameters, read_only=(), ranges=None):
             raise ConfigError(f"parameter {name} = {value}: must be in "
                               f"[{ranges[name][0]}, {ranges[name][1]}]") from None
         except InvalidParameterTypeException:
-            kind = type(default).__name__ if not isinstance(default, list) else \
-                f"list of {type(default[0]).__name__}" if default else "list"
             value = overrides[name].value if name in overrides else "?"
-            raise ConfigError(f"parameter {name} = {value}: expected a {kind} "
+            raise ConfigError(f"parameter {name} = {value}: expected a {_kind(default)} "
                               f"(e.g. {default!r})") from None
         values[name] = node.get_parameter(name).value
     defaults = {name: default for name, (default, _) in parameters.items()}
@@ -141,6 +145,73 @@ def declare(node, parameters, read_only=(), ranges=None):
         lambda params: [_float_if_wanted(q, defaults[q.name]) if q.name in defaults else q
                         for q in params])
     return values
+
+
+def _kind(default):
+    """'float', 'list of str', ... : the type a parameter's default asks for."""
+    if isinstance(default, list):
+        return f"list of {type(default[0]).__name__}" if default else "list"
+    return type(default).__name__
+
+
+def _refuse_unknown(node, overrides, parameters):
+    """Refuse a given name the node does not have (ConfigError), naming the closest one."""
+    import difflib
+    known = set(parameters) | {n for n in overrides if node.has_parameter(n)}
+    for name in overrides:
+        if name in known or name.startswith("qos_overrides."):
+            continue
+        close = max(sorted(known), key=lambda k: difflib.SequenceMatcher(None, name, k).ratio())
+        raise ConfigError(f"parameter {name} = {overrides[name].value}: {node.get_name()} has "
+                          f"no such parameter (closest: {close}; {node.get_name()} --help "
+                          f"lists them)")
+
+
+def _type_fits(value, default):
+    """Whether a parameter file's value has the type of ``default`` (ints fit floats)."""
+    if isinstance(default, bool) or isinstance(value, bool):
+        return isinstance(value, bool) and isinstance(default, bool)
+    if isinstance(default, float):
+        return isinstance(value, (int, float))
+    if isinstance(default, list):
+        return isinstance(value, list) and all(
+            _type_fits(v, default[0]) for v in value) if default else isinstance(value, list)
+    return isinstance(value, type(default))
+
+
+def _check_param_files(node, parameters):
+    """Refuse a value of the wrong type in any ``--params-file`` for this node."""
+    import yaml
+    argv = _ARGV.get("argv", sys.argv)
+    files = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--params-file"]
+    keys = {"/**", "**", node.get_name(), "/" + node.get_name(),
+            node.get_fully_qualified_name(), "/**/" + node.get_name()}
+    for path in files:
+        try:
+            with open(path, encoding="utf-8") as f:
+                data = yaml.safe_load(f)
+        except (OSError, yaml.YAMLError):
+            continue                        # rcl itself reports what it cannot read
+        for key, section in (data or {}).items() if isinstance(data, dict) else ():
+            if key not in keys or not isinstance(section, dict):
+                continue
+            for name, value in _flatten(section.get("ros__parameters") or {}):
+                if name in parameters and not _type_fits(value, parameters[name][0]):
+                    default = parameters[name][0]
+                    raise ConfigError(f"parameter {name} = {value!r} in {path}: expected a "
+                                      f"{_kind(default)} (e.g. {default!r})")
+
+
+def _flatten(tree, prefix=""):
+    """(dotted name, value) of a nested ros__parameters mapping."""
+    for k, v in tree.items():
+        if isinstance(v, dict):
+            yield from _flatten(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}", v
+
+
+_ARGV = {}          # run()'s arguments, for the parameter-file check of declare()
 
 
 def _float_if_wanted(param, default):
@@ -208,6 +279,7 @@ def run(prog, factory, parameters, args=None, run_main=None):
         print_help(prog, parameters)
         sys.exit(0)
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    _ARGV["argv"] = list(argv)
     holder = {}
     stop = threading.Event()
 
@@ -228,7 +300,7 @@ def run(prog, factory, parameters, args=None, run_main=None):
     code = 0
     try:
         node = factory()
-        node.stop_requested = False
+        node.stop_requested = stop.is_set()     # SIGINT/SIGTERM while it was being made
         node.stop_event = stop                  # a node may set it to stop itself
         holder["node"] = node
         executor = make_executor(getattr(node, "executor_kind", "single_threaded"))

@@ -29,6 +29,7 @@ from std_msgs.msg import Float64MultiArray, String
 
 from clhbvs_ros.core.cl_hbvs import CLHBVSController, Gains
 from clhbvs_ros.core.latency import LatencyCompensator
+from clhbvs_ros.core.joint_bounds import JointBounds
 from clhbvs_ros.core.learning_law import LearningLaw
 from clhbvs_ros.core.limits import DTAU_MAX, TAU_MAX, TorqueLimiter
 from clhbvs_ros.core.plant import GazFriction
@@ -41,7 +42,7 @@ from clhbvs_ros.nodes.cdr import (CdrError, decode_names, float64_multiarray, is
 from clhbvs_ros.nodes import scene_views
 from clhbvs_ros.nodes.common import (ConfigError, declare, hand_eye_rotation, reliable,
                                      ROBOT_PARAMETERS, robot_model, run, stamp_ns, Throttle)
-from clhbvs_ros.lib.paths import resolve_config
+from clhbvs_ros.lib.paths import check_writable, resolve_config
 from clhbvs_ros.vision.reference import load_reference, ReferenceError
 
 PARAMETERS = {
@@ -296,13 +297,28 @@ class ControllerNode(Node):
         self.rt = ControllerRuntime(cfg, scene_views.SceneLaw(self.ctl, pixels, fi, normals),
                                     self.robot, pixels,
                                     self.limiter)
+        self.rt.joint_bounds = JointBounds.of_model(self.robot)
         if p["latency_compensation"]:         # K comes with the first valid CameraInfo
             self.rt.compensator = LatencyCompensator(np.eye(3), mount)
         if p["friction_compensation"]:
             self.rt.feedforward = GazFriction().torque
         self.persist = p["persistence_file"]
+        for path in (self.persist, self.persist + ".tmp") if self.persist else ():
+            try:                                  # saved at shutdown: checked now
+                check_writable(path)
+            except ValueError as exc:
+                raise ConfigError(f"parameter persistence_file = {self.persist!r}: {exc}; "
+                                  f"x_hat and the learning memory could not be saved") \
+                    from None
         if self.persist and os.path.isfile(self.persist):
             self._load_persistence()
+
+    def _memory_of(self):
+        """Return what the persisted x_hat and memory are of: Q, the arm, its camera."""
+        p = self.p
+        return {k: p[k] if isinstance(p[k], (str, int)) else [float(v) for v in p[k]]
+                for k in ("feature_index", "robot_model", "ee_frame", "flange_T_camera.R",
+                          "flange_T_camera.t")}
 
     @staticmethod
     def _check_in_box(what, x, box):
@@ -319,6 +335,11 @@ class ControllerNode(Node):
                 raise ValueError("not a mapping")
             x = np.asarray(state["x_hat"], dtype=float).reshape(3)
             self._check_in_box("x_hat", x, self.box)
+            saved_of = state.get("memory_of", self._memory_of())
+            for k, v in self._memory_of().items():
+                if saved_of.get(k) != v:
+                    raise ValueError(f"saved for {k} = {saved_of.get(k)!r}, this controller "
+                                     f"has {v!r}; not loaded")
             if state.get("memory") is not None:
                 self.ctl.memory.load_state(state["memory"])
             self.ctl.x_hat = x
@@ -346,11 +367,16 @@ class ControllerNode(Node):
             return
         mem = self.ctl.memory
         state = {"x_hat": self.ctl.x_hat.tolist(),
-                 "memory": mem.state() if mem.frozen else None}
+                 "memory": mem.state() if mem.frozen else None, "memory_of": self._memory_of()}
         tmp = self.persist + ".tmp"
-        with open(tmp, "w", encoding="utf-8") as f:
-            yaml.safe_dump(state, f)
-        os.replace(tmp, self.persist)
+        try:
+            with open(tmp, "w", encoding="utf-8") as f:
+                yaml.safe_dump(state, f)
+            os.replace(tmp, self.persist)
+        except OSError as exc:
+            self.log.error(f"parameter persistence_file = {self.persist!r}: cannot save "
+                           f"({exc.strerror}); x_hat and the learning memory are lost")
+            return
         what = " and the frozen learning memory" if mem.frozen else \
             " (the learning memory was not frozen: not saved)"
         self.log.info(f"saved x_hat to {self.persist}{what}")

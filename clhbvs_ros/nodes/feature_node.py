@@ -148,7 +148,7 @@ class FeatureNode(Node):
             K = check_intrinsics(np.array(info.k, dtype=float))
             gray = image_to_gray(img.encoding, img.height, img.width, img.step, img.data)
             D = np.array(info.d, dtype=float) if self.p["undistort"] and len(info.d) else None
-            corners = self.extractor.extract(gray, K, D)
+            corners = self.extractor.extract(gray, K, D, (info.width, info.height))
         except FeatureError as exc:
             self.warn("warning", str(exc).split(" (")[0], f"frame at t = {t:.3f} s: {exc}")
             corners, reason = (), str(exc)

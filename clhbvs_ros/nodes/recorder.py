@@ -81,7 +81,7 @@ class Recorder(Node):
 
     def __init__(self):
         super().__init__("recorder")
-        p = declare(self, PARAMETERS)
+        p = declare(self, PARAMETERS, ranges={"queue_depth": (1, 1_000_000)})
         self.p = p
         self.drain_s = float(p["drain_s"])
         topics = [t for t in p["topics"] if t]
@@ -127,6 +127,13 @@ class Recorder(Node):
         self.done = threading.Event()
         self.t_start = time.monotonic()
         self._bad_clock = False
+        self._said_no_clock = False
+        self.disk_error = None              # the OSError that stopped writing (disk full)
+        self.lost = {t: 0 for t in topics}  # messages received after it: not in the bag
+        storage = getattr(self.writer, "storage", None)
+        # the bag as of the last flush (MCAP): what a full disk leaves of it
+        self._good = _DiskState(self.writer, storage, self.counts) if _fast_mcap(storage) \
+            else None
         # The recorded topics' subscriptions are on a node that is never spun: DDS holds
         # what arrives (queue_depth per topic) until write_batch takes it.
         self.taker = unspun_node(self, "take")
@@ -253,6 +260,10 @@ class Recorder(Node):
         items.sort(key=_received)
         if self._wall_time():
             return [(conn, t_rx, data) for t_rx, conn, data in items]
+        if not self.clock_seen and not self._said_no_clock:
+            self._said_no_clock = True
+            self.get_logger().warning("/clock has a publisher but no /clock message has come: "
+                                      "the bag time of these messages is 0 until one does")
         out = []
         for t_rx, conn, data in items:
             # a /clock message: bisect_right counts it itself, so it gets its own time
@@ -264,7 +275,7 @@ class Recorder(Node):
         """Put what was received so far on disk in whole records (see bag_recover)."""
         self.write_batch()
         with self.writer_lock:
-            if self.closed:
+            if self.closed or self.disk_error is not None:
                 return
             storage = getattr(self.writer, "storage", None)
             try:
@@ -273,15 +284,43 @@ class Recorder(Node):
                         storage.close_chunk()
                     storage.bio.flush()
                     os.fsync(storage.bio.fileno())
+                    self._good = _DiskState(self.writer, storage, self.counts)
                 elif hasattr(storage, "conn"):               # SQLite: commit
                     storage.conn.commit()
-            except (AttributeError, OSError, ValueError) as exc:
+            except OSError as exc:
+                self._stop_writing(exc)
+            except (AttributeError, ValueError) as exc:
                 self.get_logger().error(f"cannot flush the bag ({exc}); data since the last "
                                         f"flush is only in memory")
+
+    def _stop_writing(self, exc):
+        """Stop writing after a failed write (disk full); one line.
+
+        The bag is cut back to the last flush and closed; the messages since, and every
+        later one, are counted as lost. Called with the writer lock held.
+        """
+        self.disk_error = exc
+        storage = getattr(self.writer, "storage", None)
+        kept = "what the storage holds"
+        if self._good is not None and _fast_mcap(storage):
+            self._good.restore(self.writer, storage, self.counts, self.lost)
+            kept = "the messages up to the last flush"
+        try:
+            self.writer.close()
+            closed = f"closed with {kept}"
+        except Exception as err:      # noqa: BLE001 - the disk may not take the footer
+            closed = f"not closed ({err}; python -m clhbvs_ros.bag_recover BAG recovers it)"
+        self.closed = True
+        self.get_logger().error(f"cannot write the bag {self.p['output']} "
+                                f"({exc.strerror or exc}): {closed}; every later message is "
+                                f"counted as lost")
 
     def write_batch(self):
         """Take and write the messages received since the last call (canonical: as received)."""
         if self.closed:
+            if self.disk_error is not None:      # taken and counted: DDS keeps no backlog
+                for conn, _, _ in self.take():
+                    self.lost[conn.topic] += 1
             return
         items = self.take()
         if not items:
@@ -301,11 +340,14 @@ class Recorder(Node):
             if self.closed:
                 return
             storage = getattr(self.writer, "storage", None)
-            if _fast_mcap(storage) and hasattr(self.writer, "counts"):
-                _write_mcap(storage, self.writer.counts, out)
-            else:
-                for conn, t_ns, data in out:
-                    self.writer.write(conn, t_ns, data)
+            try:
+                if _fast_mcap(storage) and hasattr(self.writer, "counts"):
+                    _write_mcap(storage, self.writer.counts, out)
+                else:
+                    for conn, t_ns, data in out:
+                        self.writer.write(conn, t_ns, data)
+            except OSError as exc:
+                self._stop_writing(exc)
 
     def _normalise(self, conn, data, end):
         """Cut stray trailing bytes at ``end``, deserialise + serialise through the typestore.
@@ -333,25 +375,66 @@ class Recorder(Node):
 
     def on_shutdown(self):
         """Write what has arrived, close the bag, print the counts."""
-        if self.closed:
+        if self.closed and self.disk_error is None:
             return
         try:
             self.write_batch()
         except Exception as exc:       # noqa: BLE001 - the bag must still be closed
             self.get_logger().error(f"last batch not written: {type(exc).__name__}: {exc}")
-        self.closed = True
-        with self.writer_lock:
-            self.writer.close()
+        if not self.closed:
+            self.closed = True
+            with self.writer_lock:
+                self.writer.close()
         counts = ", ".join(f"{t}: {c}" for t, c in sorted(self.counts.items()))
         fixed = sum(self.normalised.values())
         norm = "" if not fixed else " (normalised: " + ", ".join(
             f"{t}: {c}" for t, c in sorted(self.normalised.items()) if c) + ")"
-        print(f"[recorder] closed {self.p['output']}: {counts}{norm}", flush=True)
+        lost = "" if self.disk_error is None else "; lost (not in the bag): " + ", ".join(
+            f"{t}: {c}" for t, c in sorted(self.lost.items()))
+        print(f"[recorder] closed {self.p['output']}: {counts}{norm}{lost}", flush=True)
 
     def destroy_node(self):
         """Destroy the helper node with the subscriptions too."""
         self.taker.destroy_node()
         super().destroy_node()
+
+
+class _DiskState:
+    """The MCAP bag as of a flush: file length, chunk index, statistics, counts."""
+
+    def __init__(self, writer, storage, counts):
+        self.end = storage.bio.tell()
+        self.chunks = len(storage.chunks)
+        self.stats = dict(storage.channel_stats)
+        self.times = (storage.message_start_time, storage.message_end_time)
+        self.writer_counts = dict(writer.counts)
+        self.counts = dict(counts)
+
+    def restore(self, writer, storage, counts, lost):
+        """Cut the file back to this state and move the messages since into ``lost``.
+
+        The buffered bytes that could not be written are dropped; the schemas and channels
+        stay (the summary written at close lists them).
+        """
+        fresh = os.fdopen(os.dup(storage.bio.fileno()), "r+b")
+        try:                       # closes the file even when its last flush fails
+            storage.bio.close()
+        except OSError:
+            pass
+        os.ftruncate(fresh.fileno(), self.end)
+        fresh.seek(self.end)
+        storage.bio = fresh
+        del storage.chunks[self.chunks:]
+        chunk = storage.chunk
+        storage.chunk = type(chunk)(2**63 - 1, 0, type(chunk.bio)(), type(chunk.msgs)(list))
+        for cid in storage.channel_stats:
+            storage.channel_stats[cid] = self.stats.get(cid, 0)
+        storage.message_start_time, storage.message_end_time = self.times
+        for cid in writer.counts:
+            writer.counts[cid] = self.writer_counts.get(cid, 0)
+        for topic, n in counts.items():
+            lost[topic] += n - self.counts.get(topic, 0)
+            counts[topic] = self.counts.get(topic, 0)
 
 
 def _received(item):

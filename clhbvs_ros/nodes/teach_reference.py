@@ -22,6 +22,7 @@ from geometry_msgs.msg import PolygonStamped
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, JointState
 
+from clhbvs_ros.lib.paths import check_writable
 from clhbvs_ros.nodes.common import (ConfigError, declare, reliable, request_stop, run,
                                      stamp_ns, TypeWatch)
 from clhbvs_ros.vision.reference import check_reference, ReferenceError, ReferencePose, \
@@ -53,6 +54,10 @@ class TeachReference(Node):
         p = declare(self, PARAMETERS)
         if not p["output"]:
             raise ConfigError("parameter output is empty: give the file to write")
+        try:                                # before the frames, not after them
+            check_writable(p["output"])
+        except ValueError as exc:
+            raise ConfigError(f"parameter output = {p['output']!r}: {exc}") from None
         if p["frames"] < 1 or not p["tag_side_m"] > 0:
             raise ConfigError(f"parameters frames = {p['frames']} and tag_side_m = "
                               f"{p['tag_side_m']} must be positive")
@@ -154,11 +159,17 @@ class TeachReference(Node):
             self.get_logger().warning(f"no joint states named {self.names[0]}..7 on "
                                       f"{p['joint_states_topic']}: joint_positions not stored")
         ref = ReferencePose(name, px, normal, q, len(corners), stamps[-1] * 1e-9)
-        os.makedirs(os.path.dirname(os.path.abspath(p["output"])), exist_ok=True)
-        with open(p["output"], "w", encoding="utf-8") as f:
-            f.write(f"# Reference pose '{name}', taught by showing (teach_reference): mean of "
-                    f"{len(corners)} frames, corner std <= {spread:.3f} px.\n")
-            f.write(ref.to_yaml())
+        try:
+            os.makedirs(os.path.dirname(os.path.abspath(p["output"])), exist_ok=True)
+            with open(p["output"], "w", encoding="utf-8") as f:
+                f.write(f"# Reference pose '{name}', taught by showing (teach_reference): mean "
+                        f"of {len(corners)} frames, corner std <= {spread:.3f} px.\n")
+                f.write(ref.to_yaml())
+        except OSError as exc:
+            self.get_logger().error(f"cannot write {p['output']} ({exc.strerror})")
+            self.exit_code = 1
+            self.stop()
+            return
         left_out = self.outliers + self.seen["non_finite"]
         self.get_logger().info(f"wrote {p['output']}: pixels {np.round(px, 2).tolist()}"
                                + (f" ({left_out} frame(s) left out: {self.seen['non_finite']} "
@@ -204,7 +215,12 @@ class TeachReference(Node):
         request_stop(self)
 
     def on_shutdown(self):
-        """Exit code for run()."""
+        """Exit code for run(); stopped (SIGINT) before the file was written: 1, one line."""
+        if self.exit_code is None and getattr(self, "stop_requested", False):
+            self.get_logger().error(f"interrupted after {len(self.corners)} of "
+                                    f"{self.p['frames']} feature frames; nothing written to "
+                                    f"{self.p['output']}")
+            self.exit_code = 1
         if self.exit_code:
             sys.exit(self.exit_code)
 

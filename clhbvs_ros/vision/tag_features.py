@@ -130,17 +130,23 @@ class TagFeatureExtractor:
             return None
         return corners
 
-    def extract(self, gray, K=None, D=None):
+    def extract(self, gray, K=None, D=None, info_size=None):
         """Return the (4, 2) corners Q1..Q4 of the tag in ``gray`` [px].
 
         With K and non-zero distortion D (OpenCV plumb_bob / rational), the corners are
-        undistorted to the ideal pinhole image of K. Raises FeatureError with the reason.
+        undistorted to the ideal pinhole image of K. ``info_size`` = (width, height) of the
+        CameraInfo that came with the image: K is for that resolution, so another size of
+        the image is refused. Raises FeatureError with the reason.
         """
         h, w = gray.shape[:2]
         if h < MIN_IMAGE_SIDE_PX or w < MIN_IMAGE_SIDE_PX:
             # the AprilTag library crashes (SIGSEGV) on images 4 px high or less
             raise FeatureError(f"image {w}x{h} is too small for tag detection (needs >= "
                                f"{MIN_IMAGE_SIDE_PX} px each side)")
+        if info_size is not None and tuple(int(v) for v in info_size) != (w, h):
+            raise FeatureError(f"CameraInfo width x height = {int(info_size[0])}x"
+                               f"{int(info_size[1])} differs from the image's {w}x{h}: its K "
+                               f"is for another resolution, frame not used")
         if D is not None:
             D = check_distortion(D)
         box = self.window_for(gray.shape)
