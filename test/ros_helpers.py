@@ -63,3 +63,43 @@ class Proc:
                 self.p.wait(timeout=5)
         self.log.close()
         return self.p.returncode
+
+
+class HomographyRig:
+    """Feed a homography_node ``node`` corners and CameraInfo; read its /homography/points.
+
+    ``frame(stamp_ns, corners)`` publishes one corner message and returns the node's answer
+    (PolygonStamped: the points with alpha, none for an invalid frame).
+    """
+
+    def __init__(self, ros_node, node, timeout=30.0):
+        from geometry_msgs.msg import PolygonStamped
+        from sensor_msgs.msg import CameraInfo
+        self.ros_node, self.node, self.out = ros_node, node, []
+        ros_node.create_subscription(PolygonStamped, "/homography/points", self.out.append, 10)
+        self.pub = ros_node.create_publisher(PolygonStamped, "/features/corners", 10)
+        self.pub_info = ros_node.create_publisher(CameraInfo, "/camera/color/camera_info", 10)
+        assert ros_node.spin(lambda: self.pub.get_subscription_count() > 0
+                             and self.pub_info.get_subscription_count() > 0, timeout)
+
+    def camera_info(self, K, width=640, height=480):
+        """Publish a CameraInfo with intrinsics K (3x3) of a width x height image."""
+        from sensor_msgs.msg import CameraInfo
+        info = CameraInfo(width=width, height=height)
+        info.k = [float(v) for row in K for v in row]
+        self.pub_info.publish(info)
+
+    def frame(self, stamp_ns, corners, timeout=10.0):
+        """Publish corners (N, 2) stamped ``stamp_ns``; return the answer with that stamp."""
+        from geometry_msgs.msg import Point32, PolygonStamped
+        from clhbvs_ros.nodes.common import ns_stamp
+        msg = PolygonStamped()
+        msg.header.stamp = ns_stamp(stamp_ns)
+        msg.polygon.points = [Point32(x=float(u), y=float(v)) for u, v in corners]
+        self.pub.publish(msg)
+
+        def answer():
+            return next((m for m in reversed(self.out) if m.header.stamp == msg.header.stamp),
+                        None)
+        assert self.ros_node.spin(lambda: answer() is not None, timeout), self.node.output()
+        return answer()

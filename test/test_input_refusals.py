@@ -112,40 +112,26 @@ def test_tracker_refuses_what_no_rigid_motion_gives():
 def test_homography_node_publishes_no_measurement_of_an_impossible_quad(ros_node, tmp_path):
     """Through ROS: each impossible quad gives an empty (invalid) frame and a line naming
     why; the controller then holds on 'no measurement'."""
-    from geometry_msgs.msg import Point32, PolygonStamped
-    from sensor_msgs.msg import CameraInfo
-    from clhbvs_ros.nodes.common import ns_stamp
-    from ros_helpers import Proc
+    from ros_helpers import HomographyRig, Proc
     ref, p, bad = _quads()
     node = Proc("homography_node", "-p",
                 f"reference_files:=[{os.path.join(CONFIG, 'reference_pose_1.yaml')}]",
                 log_path=tmp_path / "h.log")
     try:
-        pts = []
-        ros_node.create_subscription(PolygonStamped, "/homography/points", pts.append, 10)
-        pub = ros_node.create_publisher(PolygonStamped, "/features/corners", 10)
-        pub_info = ros_node.create_publisher(CameraInfo, "/camera/color/camera_info", 10)
-        assert ros_node.spin(lambda: pub.get_subscription_count() > 0
-                             and pub_info.get_subscription_count() > 0, 30.0)
-        info = CameraInfo(width=640, height=480)
-        info.k = [612.0, 0.0, 322.0, 0.0, 612.0, 234.0, 0.0, 0.0, 1.0]
-        pub_info.publish(info)
-        ros_node.spin(lambda: False, 0.3)
-
-        def frame(i, corners):
-            msg = PolygonStamped()
-            msg.header.stamp = ns_stamp(i * 33_000_000)
-            msg.polygon.points = [Point32(x=float(u), y=float(v)) for u, v in corners]
-            n = len(pts)
-            pub.publish(msg)
-            assert ros_node.spin(lambda: len(pts) > n, 10.0), node.output()
-            return pts[-1]
-
-        assert len(frame(1, p).polygon.points) == 4
-        for i, (q, needle) in enumerate(bad):
-            assert len(frame(2 + i, q).polygon.points) == 0, (needle, node.output())
+        rig = HomographyRig(ros_node, node)
+        K = [[612.0, 0.0, 322.0], [0.0, 612.0, 234.0], [0.0, 0.0, 1.0]]
+        end = time.monotonic() + 20.0              # until the CameraInfo has come
+        stamp = 1
+        while len(rig.frame(stamp * 33_000_000, p).polygon.points) != 4:
+            assert time.monotonic() < end, node.output()
+            rig.camera_info(K)
+            stamp += 1
+        for q, needle in bad:
+            stamp += 1
+            assert len(rig.frame(stamp * 33_000_000, q).polygon.points) == 0, \
+                (needle, node.output())
             assert node.wait_for(needle, 5.0), (needle, node.output())
-        assert len(frame(10, p).polygon.points) == 4
+        assert len(rig.frame((stamp + 1) * 33_000_000, p).polygon.points) == 4
         assert node.alive()
     finally:
         assert node.stop() == 0, node.output()
@@ -335,7 +321,9 @@ def test_recorder_on_a_full_disk_closes_the_bag_with_what_was_written(ros_node, 
     bag = tmp_path / "bag"
     log = open(tmp_path / "rec.log", "w")
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()), PYTHONUNBUFFERED="1",
-               RCUTILS_LOGGING_BUFFERED_STREAM="0", ROS_LOG_DIR=str(tmp_path / "roslog"))
+               RCUTILS_LOGGING_BUFFERED_STREAM="0", ROS_LOG_DIR=str(tmp_path / "roslog"),
+               # UDP only: no shared-memory segment (the file-size limit would refuse it)
+               FASTRTPS_DEFAULT_PROFILES_FILE=os.path.join(CONFIG, "fastdds_udp.xml"))
     rec = subprocess.Popen(
         [os.path.join(LIB, "recorder"), "--ros-args", "-p", f"output:={bag}", "-p",
          "topics:=[/big]", "-p", "flush_period_s:=0.2", "-p", "progress_period_s:=0.0"],
