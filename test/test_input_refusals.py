@@ -171,8 +171,17 @@ def test_persistence_file_is_checked_at_start(tmp_path):
              (Proc("controller_node", *cfg, "-p", f"persistence_file:={state}",
                    log_path=tmp_path / "c1.log"),
               "frozen under rho = 1e-12, this controller has rho = 1; not loaded")]
-    for proc, needle in procs:
-        _one_line_exit(proc, 2, needle)
+    _all_one_line_exit(procs, 2)
+
+
+def _all_one_line_exit(procs, code):
+    """_one_line_exit for each (proc, needle); every process is stopped whatever fails."""
+    try:
+        for proc, needle in procs:
+            _one_line_exit(proc, code, needle)
+    finally:
+        for proc, _ in procs:
+            proc.stop()
 
 
 # -- unknown and wrong-typed parameters (nodes.common.declare) ------------------------------
@@ -204,8 +213,7 @@ def test_unknown_and_wrong_typed_parameters_are_refused(tmp_path):
     for i, (exe, args, needle) in enumerate(UNKNOWN):
         args = tuple(str(second) if a == "SECOND" else a for a in args)
         procs.append((Proc(exe, *args, log_path=tmp_path / f"p{i}.log"), needle))
-    for proc, needle in procs:                   # started together: one start-up's wait
-        _one_line_exit(proc, 2, needle)
+    _all_one_line_exit(procs, 2)                 # started together: one start-up's wait
     assert len(UNKNOWN) == 8
 
 
@@ -230,6 +238,7 @@ def test_recorder_refuses_queue_depth_0_and_warns_of_a_silent_clock(ros_node, tm
             rec.output()
         _one_line_exit(zero, 2, "parameter queue_depth = 0: must be in [1, 1000000]")
     finally:
+        zero.stop()
         assert rec.stop() == 0, rec.output()
     assert rec.output().count("no /clock message has come") == 1
 
@@ -313,7 +322,9 @@ def test_recorder_on_a_full_disk_closes_the_bag_with_what_was_written(ros_node, 
     1089 log lines, a traceback, a bag without metadata)."""
     import re
     import resource
+    import signal
     import subprocess
+    import rclpy.duration
     from rosbags.highlevel import AnyReader
     from std_msgs.msg import String
     from ros_helpers import domain_id, LIB
@@ -347,11 +358,15 @@ def test_recorder_on_a_full_disk_closes_the_bag_with_what_was_written(ros_node, 
         for _ in range(5):                             # after the error: counted as lost
             pub.publish(String(data=payload))
             sent += 1
-        assert pub.wait_for_all_acked(__import__("rclpy").duration.Duration(seconds=10))
+        assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
     finally:
         if rec.poll() is None:
-            rec.send_signal(__import__("signal").SIGINT)
-        code = rec.wait(timeout=30)
+            rec.send_signal(signal.SIGINT)
+        try:
+            code = rec.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(rec.pid, signal.SIGKILL)
+            code = rec.wait(timeout=5)
         log.close()
     out = (tmp_path / "rec.log").read_text()
     assert code == 0, out
