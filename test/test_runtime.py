@@ -159,6 +159,8 @@ def test_time_jumps_outliers_reset_and_clock_steps():
     assert len(rt.law.memory._samples) > n
     assert "switched" not in texts(rt)
     # the switch ramp is running when the simulator resets: the reset restarts it at 1
+    for k in range(3):                            # the clock goes on 10 s later (confirmed)
+        tick(rt, 1009.997 + 0.001 * k)
     servo(rt, 1010.0, 100)
     assert rt.seq_index == 1 and rt.law.controller.gain_scale < 1.0
     for k in range(3):                            # a real reset: three states confirm it
@@ -449,4 +451,85 @@ def test_a_frame_captured_before_a_switch_is_never_used_after_it(reference):
     assert rt.measurement(0.11, "pose2", points(), np.eye(3)), texts(rt)
     tick(rt, 0.12)
     assert rt.measurement_t == pytest.approx(0.11)
+    limits_hold(rt)
+
+
+def test_an_image_from_before_a_clock_reset_is_not_taken():
+    """After a confirmed jump back (a simulator reset), an image of the old run still in
+    flight is rejected (captured after the newest joint state); the new run's frame with
+    the same stamp is then taken, not dropped as a duplicate."""
+    rt = make()
+    rt.camera_info(K, 640, 480)
+    servo(rt, 0.0, 2000)                         # the old run: 0 .. 2 s
+    for k in range(3):                           # the reset, confirmed
+        tick(rt, 0.001 * k)
+    assert "time jumped back" in texts(rt)
+    assert not rt.measurement(1.5, "pose1", points(5.0), np.eye(3))
+    assert "captured more than measurement_timeout_s after the newest joint state" \
+        in texts(rt)
+    for k in range(3, 60):                       # nothing applied from the old image
+        tick(rt, 0.001 * k)
+    assert rt.measurement_t is None and not rt.servoing
+    for k in range(60, 500):
+        tick(rt, 0.001 * k)
+    for k in range(500, 1500):
+        tick(rt, 0.001 * k)
+    assert rt.measurement(1.5, "pose1", points(), np.eye(3))   # the real frame
+    tick(rt, 1.5)
+    assert rt.measurement_t == 1.5 and rt.servoing
+    limits_hold(rt)
+
+
+def test_the_gain_ramp_acts_every_tick_without_latency_compensation():
+    """The start-up ramp raises the torque at every tick, not in steps at the frames."""
+    rt = make(switch_ramp_s=0.5, ramp_at_start=True)
+    assert rt.compensator is None
+    rt.camera_info(K, 640, 480)
+    norms = []
+    for k in range(120):
+        t = 0.001 * k
+        if k % 33 == 0:
+            assert rt.measurement(t, "pose1", points(20.0), np.eye(3))
+        norms.append(np.linalg.norm(tick(rt, t)))
+    assert norms[0] == 0.0
+    grows = [b > a for a, b in zip(norms[:-1], norms[1:])]
+    assert all(grows), [i for i, g in enumerate(grows) if not g][:5]
+    limits_hold(rt)
+
+
+def test_a_non_finite_correction_delta_is_rolled_back_too():
+    """The correction delta of (25) (ie_hold) is rolled back with x_hat: a NaN in it must
+    not make every later tick a hold."""
+    rt = make()
+    rt.camera_info(K, 640, 480)
+    servo(rt, 0.0, 50)
+    ctl = rt.law.controller
+    c_before = ctl.x_correction.copy()
+    step = ctl.step
+
+    def poisoned(t, dq, kin, dt):
+        out = step(t, dq, kin, dt)
+        ctl.x_correction = np.full(3, np.nan)
+        return out
+    ctl.step = poisoned
+    tick(rt, 0.05)
+    ctl.step = step
+    assert np.array_equal(ctl.x_correction, c_before) and rt.counts["nan"] == 1
+    servo(rt, 0.051, 20)
+    assert rt.servoing and rt.counts["nan"] == 1
+    limits_hold(rt)
+
+
+def test_a_jump_of_r_tilde_is_rejected_by_the_innovation_gate():
+    rt, twin = make(), make()
+    for r in (rt, twin):
+        r.camera_info(K, 640, 480)
+        servo(r, 0.0, 100, du=0.0)
+    c, s = math.cos(2.4), math.sin(2.4)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])     # 2.4 rad about z
+    assert not rt.measurement(0.1, "pose1", points(), R)
+    assert "R_tilde turned by 2.400 rad" in texts(rt), texts(rt)
+    for r in (rt, twin):
+        servo(r, 0.1, 50, du=0.0)
+    assert np.array_equal(rt.commands, twin.commands)
     limits_hold(rt)

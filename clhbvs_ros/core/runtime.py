@@ -73,6 +73,7 @@ class RuntimeConfig:
     max_innovation_px : largest |du|, |dv| of Q between consecutive accepted measurements
         (within measurement_timeout_s) [px]; three consecutive rejections start a new track.
     max_innovation_log_alpha : the same for |ln alpha|.
+    max_innovation_rot_rad : the same for the angle of R_tilde's change [rad].
     image_margin_px : points may lie this far outside the CameraInfo's image [px].
     workspace : (6,) box [x_min, x_max, y_min, y_max, z_min, z_max] of b_x_hat [m].
     max_learning_gap_s : largest weight of one image in the learning sums [s].
@@ -99,6 +100,7 @@ class RuntimeConfig:
     alpha_range: tuple = (0.1, 10.0)
     max_innovation_px: float = 150.0
     max_innovation_log_alpha: float = 0.5
+    max_innovation_rot_rad: float = 0.5
     image_margin_px: float = 1.0
     workspace: np.ndarray = field(default_factory=lambda: np.array([-3.0, 3.0, -3.0, 3.0,
                                                                     -3.0, 3.0]))
@@ -203,6 +205,15 @@ class CLHBVSLaw:
     @x_hat.setter
     def x_hat(self, value):
         self.controller.x_hat = value
+
+    @property
+    def x_correction(self):
+        """The correction delta that (25) adds to x_hat ("ie_hold", learning_law.py)."""
+        return self.controller.x_correction
+
+    @x_correction.setter
+    def x_correction(self, value):
+        self.controller.x_correction = value
 
 
 class ControllerRuntime:
@@ -386,6 +397,7 @@ class ControllerRuntime:
         """Start the time base over (simulator reset, robot time restart)."""
         self._reset_time_base()
         self.law.set_gain_scale(1.0)
+        self._ramp_scale = None
         mem = getattr(self.law, "memory", None)
         if mem is not None and not mem.frozen:     # never mix two time bases in Psi
             mem.reset()
@@ -458,6 +470,15 @@ class ControllerRuntime:
             self.counts["duplicate"] += 1
             return False
         cfg = self.cfg
+        last = self.last_t
+        if last is not None and t_img > last + cfg.measurement_timeout_s:
+            # captured after the newest joint state: an image of the run before a clock reset
+            # still in flight; not resolved, so the real frame with this stamp is taken later
+            self.counts["rejected"] += 1
+            self._event("warning", "future_meas", f"measurement at t = {t_img:.3f} s rejected: "
+                        f"captured more than measurement_timeout_s after the newest joint "
+                        f"state ({last:.3f} s)")
+            return False
         active = self.active_reference()
         if self.t_reference is not None and t_img < self.t_reference - 1e-9:
             # captured before the last switch: against the old reference it is of no use,
@@ -510,12 +531,16 @@ class ControllerRuntime:
             du = abs(pts[cfg.feature_index, 0] - last.p[0])
             dv = abs(pts[cfg.feature_index, 1] - last.p[1])
             dla = abs(math.log(pts[cfg.feature_index, 2] / last.alpha))
+            # angle of R_last^T R (trace = 1 + 2 cos angle)
+            c = (float(np.sum(last.R * np.asarray(R, dtype=float))) - 1.0) / 2.0
+            dth = math.acos(min(1.0, max(-1.0, c)))
             if du > cfg.max_innovation_px or dv > cfg.max_innovation_px or \
-                    dla > cfg.max_innovation_log_alpha:
+                    dla > cfg.max_innovation_log_alpha or dth > cfg.max_innovation_rot_rad:
                 self._innovation_rejects += 1
                 if self._innovation_rejects <= 3:
                     why = f"jump from the last accepted one: |du|, |dv| = {du:.1f}, " \
-                          f"{dv:.1f} px, |d ln alpha| = {dla:.3f}"
+                          f"{dv:.1f} px, |d ln alpha| = {dla:.3f}, R_tilde turned by " \
+                          f"{dth:.3f} rad"
                 else:
                     self._event("warning", None, f"measurement at t = {t_img:.3f} s: "
                                 f"{self._innovation_rejects - 1} consecutive jumps, taking it "
@@ -601,7 +626,13 @@ class ControllerRuntime:
         self.update_schedule(t)
         cfg = self.cfg
         if cfg.switch_ramp_s > 0 and self.t_switch is not None:
-            self.law.set_gain_scale(min(1.0, (t - self.t_switch) / cfg.switch_ramp_s))
+            s = min(1.0, (t - self.t_switch) / cfg.switch_ramp_s)
+            if s != self._ramp_scale:
+                self._ramp_scale = s
+                self.law.set_gain_scale(s)
+                meas = self.measurement_applied
+                if self.compensator is None and meas is not None:
+                    self.law.set_measurement(meas)    # the scale acts at once, not at a frame
         kin = self.robot.kinematics(q)
         self.kin = kin
         queue = self.queue
@@ -613,11 +644,13 @@ class ControllerRuntime:
         law = self.law
         learns = law.learns
         x_prev = law.x_hat if learns else None
+        c_prev = getattr(law, "x_correction", None) if learns else None
         if not self.servoing and cfg.ramp_at_start and cfg.switch_ramp_s > 0 and \
                 self._hold_since is not None and t - self._hold_since >= RAMP_AFTER_HOLD_S \
                 and self.measurement_applied is not None:
             self.t_switch = t                     # the ramp again after a hold
             law.set_gain_scale(0.0)
+            self._ramp_scale = None
             law.set_measurement(self.measurement_applied)
         self._hold_since = None
         comp = self.compensator
@@ -628,10 +661,16 @@ class ControllerRuntime:
         if self.feedforward is not None:
             tau = tau + self.feedforward(dq)
         x = law.x_hat if learns else x_prev
-        if not math.isfinite(float(tau @ tau + x @ x) if learns else float(tau @ tau)):
+        size = float(tau @ tau + x @ x) if learns else float(tau @ tau)
+        if c_prev is not None:
+            c = law.x_correction
+            size += float(c @ c)
+        if not math.isfinite(size):
             self.counts["nan"] += 1
             if learns:
                 law.x_hat = x_prev                     # roll the estimate back
+                if c_prev is not None:
+                    law.x_correction = c_prev          # and the correction delta (25)
             return self._hold(q, dq, kin, "non-finite torque or estimate (estimate rolled "
                               "back)")
         if learns and not self._in_box(x):
@@ -648,6 +687,7 @@ class ControllerRuntime:
 
     _freeze_logged = False
     _ie_warned = False
+    _ramp_scale = None                        # the gain scale last set by the ramp
 
     def _in_box(self, x):
         x0, x1, x2 = x.tolist()                   # scalar compares: no arrays per tick
@@ -712,6 +752,7 @@ class ControllerRuntime:
                     self.cfg.switch_ramp_s > 0:
                 self.t_switch = t                     # start-up ramp from here
                 law.set_gain_scale(0.0)
+                self._ramp_scale = None
                 law.set_measurement(meas)
             self.kin_applied = kin_img
             self.measurement_applied = meas

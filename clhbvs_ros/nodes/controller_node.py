@@ -91,6 +91,8 @@ PARAMETERS = {
                           "measurements [px] (the fourth consecutive jump starts a new track)"),
     "max_innovation_log_alpha": (0.5, "largest jump of ln(alpha) between consecutive accepted "
                                  "measurements"),
+    "max_innovation_rot_rad": (0.5, "largest turn of R_tilde between consecutive accepted "
+                               "measurements [rad]"),
     "tau_max": (TAU_MAX.tolist(), "torque limits [N m], at most the robot's "
                 "(87/87/87/87/12/12/12)"),
     "dtau_max": (DTAU_MAX.tolist(), "torque-rate limits [N m/s], at most 1000; applied per "
@@ -132,7 +134,8 @@ RANGES = {"kappa": (0.0, 1e6), "rho": (1e-12, 1e12), "T_e": (1e-3, 1e6), "tau_d"
           "measurement_timeout_s": (1e-3, 10.0), "time_jump_s": (1e-2, 1e6),
           "stamp_confirm": (1, 1000), "vision_delay_s": (0.0, 1.0),
           "vision_wait_timeout_s": (1e-3, 60.0), "max_innovation_px": (1.0, 1e5),
-          "max_innovation_log_alpha": (1e-3, 10.0), "diagnostics_every": (1, 100000),
+          "max_innovation_log_alpha": (1e-3, 10.0), "max_innovation_rot_rad": (1e-3, 3.1416),
+          "diagnostics_every": (1, 100000),
           "gradient_weight": (0.0, 1.0), "markers_rate_hz": (1e-3, 1000.0),
           "marker_pixel_noise_px": (1e-6, 100.0)}
 
@@ -289,7 +292,8 @@ class ControllerNode(Node):
             vision_wait_timeout_s=float(p["vision_wait_timeout_s"]), feature_index=fi,
             alpha_range=(float(alpha_range[0]), float(alpha_range[1])),
             max_innovation_px=float(p["max_innovation_px"]),
-            max_innovation_log_alpha=float(p["max_innovation_log_alpha"]), workspace=box,
+            max_innovation_log_alpha=float(p["max_innovation_log_alpha"]),
+            max_innovation_rot_rad=float(p["max_innovation_rot_rad"]), workspace=box,
             gravity_in_command=not self.robot_comp, ramp_at_start=True)
         self.limiter = TorqueLimiter(tau_max, dtau_max)
         normals = {name: ref.normal for name, ref in self.refs.items()}
