@@ -131,10 +131,11 @@ fi
 # has no motor inertia, and its K_d damping on the 0.0067 kg m^2 wrist is unstable with >= 2 ms
 # of command delay (measured). A real Panda's rotor inertia (0.1 kg m^2, MuJoCo Menagerie's
 # value) makes it stable up to at least 8 ms; lockstep keeps the paper's plant.
-# lockstep waits are free (sim time stands still): the controller waits up to 5 s for a frame's
-# measurement (a cold vision pipeline took > 1 s on CI), the bridge up to 10 s for a command,
-# so that every joint state is answered by the controller (seen: the bridge's 1 s timeout
-# fired first on the very first frame and 16 steps went without a command)
+# lockstep waits are free (sim time stands still): the controller waits up to 30 s for a
+# frame's measurement, the bridge up to 60 s for a command, so that every joint state is
+# answered by the controller whatever the load (a wall-clock timeout that fires decides the
+# run: beside three busy loops on 2 cores a frame's trip through a cold pipeline took
+# seconds; the bridge's 1 s timeout once fired on the very first frame)
 # the pipeline needs only grey and nothing records images: the bridge renders mono8 (the
 # grey feature_node would compute from rgb8, cv2's BT.601: the same corners, a third of the
 # bytes); --robot fr3 keeps the RealSense's rgb8
@@ -160,10 +161,10 @@ start_node "$OUT/logs/homography_node.log" homography_node --ros-args --params-f
 start_node "$OUT/logs/controller_node.log" controller_node --ros-args --params-file "$PARAMS/controller_node.yaml" \
   "${KAPPA[@]}" "${SILENCE[@]}" "${FRICTION[@]}" -p "vision_delay_s:=$DELAY" -p switch_ramp_s:=0.5 \
   -p "learning_law:=$LAW" -p publish_markers:=true \
-  -p vision_wait_timeout_s:=5.0
+  -p vision_wait_timeout_s:=30.0
 start_node "$OUT/logs/sim_bridge.log" sim_bridge --ros-args --params-file "$PARAMS/sim_bridge.yaml" \
   -p "mode:=$MODE" -p wait_for_subscribers:=2 -p wait_in_realtime:=true "${ENCODING[@]}" \
-  -p "joint_armature:=$ARMATURE" -p lockstep_timeout_s:=10.0 -p "plant:=$PLANT" \
+  -p "joint_armature:=$ARMATURE" -p lockstep_timeout_s:=60.0 -p "plant:=$PLANT" \
   -p "wait_for_publishers:=['/homography/points','/features/corners','/clhbvs/scalars']"
 STOP=$(python -c "print(float('$DURATION'))")
 node_cmd recorder

@@ -271,8 +271,12 @@ def test_a_second_publisher_on_the_command_topic_is_logged(ros_node, tmp_path):
     try:
         assert ctl.wait_for("controller_node: kappa", 20.0)
         ros_node.create_publisher(Float64MultiArray, "/effort_controller/commands", 10)
+        # the graph first (the controller's publisher and this one), then the line: both are
+        # discovery, which a loaded machine delays; generous timeouts, no fixed wait
+        assert ros_node.spin(lambda: ros_node.count_publishers(
+            "/effort_controller/commands") == 2, 60.0)
         assert ctl.wait_for("2 publishers on /effort_controller/commands: another node also "
-                            "sends torques (/test_client)", 10.0), ctl.output()
+                            "sends torques (/test_client)", 60.0), ctl.output()
     finally:
         assert ctl.stop() == 0, ctl.output()
 

@@ -16,18 +16,18 @@ K_D = np.array([22.0, 20.0, 22.0, 20.0, 5.0, 5.0, 4.0])
 
 def _pipeline(tmp_path, bridge_args=(), controller_args=()):
     wait = "wait_for_publishers:=['/homography/points', '/features/corners']"
-    # lockstep waits are free: as in demo_sim.sh, the controller waits up to 5 s for a
-    # frame's measurement (a cold pipeline's first frame can take > 1 s), the bridge 10 s for
-    # a command, so that every run is the same
+    # lockstep waits are free: as in demo_sim.sh, the controller waits up to 30 s for a
+    # frame's measurement, the bridge 60 s for a command, so that every run is the same
+    # whatever the load
     return [Proc("sim_bridge", "--params-file", os.path.join(CONFIG, "sim_bridge.yaml"),
-                 "-p", wait, "-p", "lockstep_timeout_s:=10.0", *bridge_args,
+                 "-p", wait, "-p", "lockstep_timeout_s:=60.0", *bridge_args,
                  log_path=tmp_path / "bridge.log"),
             Proc("feature_node", "--params-file", os.path.join(CONFIG, "features.yaml"),
                  log_path=tmp_path / "features.log"),
             Proc("homography_node", "--params-file", os.path.join(CONFIG, "homography.yaml"),
                  log_path=tmp_path / "homography.log"),
             Proc("controller_node", "--params-file", os.path.join(CONFIG, "controller.yaml"),
-                 "-p", "vision_delay_s:=0.01", "-p", "vision_wait_timeout_s:=5.0",
+                 "-p", "vision_delay_s:=0.01", "-p", "vision_wait_timeout_s:=30.0",
                  *controller_args,
                  log_path=tmp_path / "controller.log")]
 
@@ -75,17 +75,21 @@ def test_closed_loop_first_segment_through_ros(ros_node, tmp_path):
 
 def _trajectory(ros_node, tmp_path, robot_comp, seconds):
     from sensor_msgs.msg import JointState
+    from clhbvs_ros.nodes.common import reliable
     q = {}
+    # a queue deeper than the whole run (2001 states): the test's executor, one message per
+    # spin, falls behind a loaded machine's lockstep and must not lose states
     sub = ros_node.create_subscription(JointState, "/joint_states",
                                        lambda m: q.__setitem__(round(_t(m) * 1000),
-                                                               np.array(m.position)), 1000)
+                                                               np.array(m.position)),
+                                       reliable(int(seconds * 1000) + 1000))
     run_dir = tmp_path / f"gravity_by_robot_{robot_comp}"
     run_dir.mkdir()
     procs = _pipeline(run_dir, ("-p", f"gravity_compensated_by_robot:={robot_comp}",
                                 "-p", "limit_torques:=false", "-p", "wait_for_subscribers:=2"),
                       ("-p", f"gravity_compensated_by_robot:={robot_comp}"))
     try:
-        assert ros_node.spin(lambda: len(q) > 0 and max(q) >= seconds * 1000, 120.0), \
+        assert ros_node.spin(lambda: len(q) > 0 and max(q) >= seconds * 1000, 900.0), \
             "\n".join(p.output()[-1500:] for p in procs)
         ros_node.destroy_subscription(sub)
         return q

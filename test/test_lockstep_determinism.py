@@ -14,7 +14,7 @@ def _demo(out):
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()))
     r = subprocess.run(["bash", os.path.join(ROOT, "scripts", "demo_sim.sh"), "--duration",
                         "2", "--out", str(out)], capture_output=True, text=True, env=env,
-                       timeout=300)
+                       timeout=1200)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     msgs = _read(out / "bag")
     return ([raw for _, _, raw in msgs["/effort_controller/commands"]],

@@ -49,7 +49,7 @@ def test_two_host_demo_equals_single_host(tmp_path):
     r = subprocess.run(["bash", os.path.join(ROOT, "scripts", "demo_two_hosts.sh"),
                         "--duration", "0.5", "--compare", "--rtt-seconds", "1",
                         "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
-                       timeout=400, env=env)
+                       timeout=1800, env=env)
     m = re.search(r"sim_bridge in (\S+) \(10\.77\.0\.1\), vision \+ controller \+ recorder in "
                   r"(\S+) \(10\.77\.0\.2\)", r.stdout)
     assert m, r.stdout[-3000:] + r.stderr[-3000:]

@@ -104,11 +104,16 @@ def _diagnose(dir_a, dir_b, bags):
         log = os.path.join(d, "logs", "controller_node.log")
         text = open(log, encoding="utf-8", errors="replace").read() \
             if os.path.exists(log) else ""
-        waits = text.count("within vision_wait_timeout_s; going on")
+        waits = text.count("within vision_wait_timeout_s")
         if waits:
             notes.append(f"note: {d}: the controller's wait for a frame's measurement timed "
                          f"out {waits} time(s) (a wall-clock timeout: lockstep is then not "
                          f"deterministic, the runs cannot be equal)")
+        log = os.path.join(d, "logs", "sim_bridge.log")
+        if os.path.exists(log) and "no command within lockstep_timeout_s" in \
+                open(log, encoding="utf-8", errors="replace").read():
+            notes.append(f"note: {d}: the bridge stepped without a command after "
+                         f"lockstep_timeout_s (a wall-clock timeout: the runs cannot be equal)")
         js = bag["/joint_states"]
         if js:
             last = js[-1][1].header.stamp

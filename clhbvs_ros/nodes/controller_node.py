@@ -199,12 +199,14 @@ class ControllerNode(Node):
         self._ser_scalars = JointStateSerializer(SCALARS, "", (len(SCALARS), 0, 0))
         self._stamp = (0, 0)                      # (sec, nanosec) of the joint state in work
         self._publishers_seen = 1
+        self._unnamed_since = {}                  # publisher count -> first seen unnamed
         # franka_ros2 applies the last command forever: a silent or stopped robot gets one
         # zero torque and no more commands (core.robot_watchdog)
         self.watchdog = RobotWatchdog(p["robot_silence_s"], p["robot_frozen_s"])
         # one 100 Hz timer for both checks: each timer is a wake-up of the executor
         self.create_timer(0.01, self._every_10_ms)
-        self.create_timer(1.0, self._check_command_publishers)
+        # 0.1 s: a second command publisher that lives 0.1 s in the graph is seen
+        self.create_timer(0.1, self._check_command_publishers)
         # every object of the start-up out of the garbage collector's way: its full
         # collections then do not walk rclpy, numpy and Pinocchio at 1 kHz (p99)
         gc.collect()
@@ -377,8 +379,14 @@ class ControllerNode(Node):
         topic = self.p["commands_topic"]
         n = self.count_publishers(topic)
         if n > 1 and n != self._publishers_seen:
-            others = [f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-                      for i in self.get_publishers_info_by_topic(topic)
+            infos = self.get_publishers_info_by_topic(topic)
+            unnamed = [i for i in infos if i.node_name in ("", "_NODE_NAME_UNKNOWN_")]
+            now = time.monotonic()
+            if (unnamed or len(infos) < n) and \
+                    now - self._unnamed_since.setdefault(n, now) < 3.0:
+                return      # discovery gives an endpoint before its node's name: look again
+            self._unnamed_since.clear()
+            others = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos
                       if i.node_name != self.get_name()]
             self.log.warning(f"{n} publishers on {topic}: another node also sends torques "
                              f"({', '.join(others) or 'unknown'}); the robot applies both "
