@@ -73,3 +73,22 @@ def test_frozen_check_off_and_small_torques_do_not_count():
 def test_bad_parameters_are_refused():
     with pytest.raises(ValueError, match="silence_s"):
         RobotWatchdog(silence_s=0.0)
+
+
+def test_a_late_answer_restarts_the_silence_window():
+    """A joint state answered 0.5 s late (the controller waited for a frame; in lockstep the
+    robot waited for the controller) gets no zero torque right after its answer: one
+    command per joint state."""
+    w = RobotWatchdog(silence_s=0.1, frozen_s=0.0)
+    t = _stream(w, 0.0, 0.2)
+    w.joint_state(t, np.full(7, 5.0), np.zeros(7))
+    w.commanded(t + 0.5, np.full(7, 1.0))             # its answer, 0.5 s later
+    assert w.check(t + 0.51) is None
+    assert w.check(t + 0.61) and "silent" in w.stopped
+
+
+def test_a_waiting_joint_state_lengthens_the_silence_allowed_by_the_grace():
+    w = RobotWatchdog(silence_s=0.1, frozen_s=0.0)
+    t = _stream(w, 0.0, 0.2)
+    assert w.check(t + 0.5, grace=1.0) is None        # waiting for vision, up to 1 s more
+    assert w.check(t + 1.2, grace=1.0) and "(> 1.1 s)" in w.stopped

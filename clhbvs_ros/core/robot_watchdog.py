@@ -33,6 +33,7 @@ class RobotWatchdog:
         self.frozen_s = float(frozen_s)
         self.active_torque = float(active_torque)
         self.last_arrival = None        # wall time of the last joint state
+        self.last_command = None        # wall time of the last command (its answer)
         self._values = None             # bytes of (q, dq, effort) of the last joint state
         self._changed_at = None         # wall time the values last changed
         self._commanding_since = None   # wall time of the first non-zero command in a row
@@ -61,7 +62,13 @@ class RobotWatchdog:
         return False
 
     def commanded(self, now, tau):
-        """Record the torque just published (the frozen check runs while it is non-zero)."""
+        """Record the torque just published (the frozen check runs while it is non-zero).
+
+        The silence window counts from the later of the last joint state and this command:
+        a joint state answered late (the controller waited for a frame's measurement, the
+        robot in lockstep waited for the controller) is no silence of the robot's.
+        """
+        self.last_command = now
         a = self.active_torque
         if tau.max() > a or tau.min() < -a:        # max |tau_i| > a
             if self._commanding_since is None:
@@ -69,13 +76,19 @@ class RobotWatchdog:
         else:
             self._commanding_since = None
 
-    def check(self, now):
-        """Return why commanding must stop (a new reason once), else None."""
+    def check(self, now, grace=0.0):
+        """Return why commanding must stop (a new reason once), else None.
+
+        ``grace`` [s] lengthens the silence allowed (a joint state kept unanswered on
+        purpose may wait that long: the robot may be waiting for the answer).
+        """
         if self.stopped is not None or self.last_arrival is None:
             return None
-        if now - self.last_arrival > self.silence_s:
-            self.stopped = (f"no joint state for {now - self.last_arrival:.3f} s "
-                            f"(> {self.silence_s:g} s): the robot is silent")
+        last = self.last_arrival if self.last_command is None else \
+            max(self.last_arrival, self.last_command)
+        if now - last > self.silence_s + grace:
+            self.stopped = (f"no joint state for {now - last:.3f} s "
+                            f"(> {self.silence_s + grace:g} s): the robot is silent")
             return self.stopped
         if self._commanding_since is not None and self.frozen_s > 0:
             # time covered by identical joint states (a pause without any is silence)

@@ -510,11 +510,17 @@ class ControllerNode(Node):
             self._check_robot()             # also when the deferred tick failed
 
     def _check_robot(self):
-        """Timer: a silent robot (no joint state for robot_silence_s) stops commanding."""
-        if self.deferred is None:                  # not we are waiting (vision_delay_s)
-            why = self.watchdog.check(time.monotonic())
-            if why:
-                self._stop_commanding(why)
+        """Timer: a silent robot (no joint state for robot_silence_s) stops commanding.
+
+        Counted from the last joint state or its answer; while a joint state waits for a
+        frame's measurement (vision_delay_s) the robot may wait for us as long as
+        vision_wait_timeout_s more.
+        """
+        grace = 0.0 if self.deferred is None else self.rt.cfg.vision_wait_timeout_s
+        why = self.watchdog.check(time.monotonic(), grace)
+        if why:
+            self.deferred = None                   # the zero torque answers it
+            self._stop_commanding(why)
 
     def _stop_commanding(self, why):
         self.log.error(f"{why}: zero torque published, no commands until the robot is back")
