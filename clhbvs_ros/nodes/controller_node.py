@@ -100,6 +100,8 @@ PARAMETERS = {
                           "measurements [px] (the fourth consecutive jump starts a new track)"),
     "max_innovation_log_alpha": (0.5, "largest jump of ln(alpha) between consecutive accepted "
                                  "measurements"),
+    "max_innovation_rot_rad": (0.5, "largest turn of R_tilde between consecutive accepted "
+                               "measurements [rad]"),
     "tau_max": (TAU_MAX.tolist(), "torque limits [N m], at most the robot's "
                 "(87/87/87/87/12/12/12)"),
     "dtau_max": (DTAU_MAX.tolist(), "torque-rate limits [N m/s], at most 1000; applied per "
@@ -145,7 +147,8 @@ RANGES = {"kappa": (0.0, 1e6), "rho": (1e-12, 1e12), "T_e": (1e-3, 1e6), "tau_d"
           "measurement_timeout_s": (1e-3, 10.0), "time_jump_s": (1e-2, 1e6),
           "stamp_confirm": (1, 1000), "vision_delay_s": (0.0, 1.0),
           "vision_wait_timeout_s": (1e-3, 60.0), "max_innovation_px": (1.0, 1e5),
-          "max_innovation_log_alpha": (1e-3, 10.0), "diagnostics_every": (1, 100000),
+          "max_innovation_log_alpha": (1e-3, 10.0), "max_innovation_rot_rad": (1e-3, 3.1416),
+          "diagnostics_every": (1, 100000),
           "gradient_weight": (0.0, 1.0), "torque_scale": (0.0, 1.0),
           "markers_rate_hz": (1e-3, 1000.0),
           "marker_pixel_noise_px": (1e-6, 100.0)}
@@ -221,12 +224,14 @@ class ControllerNode(Node):
         self._ser_scalars = JointStateSerializer(SCALARS, "", (len(SCALARS), 0, 0))
         self._stamp = (0, 0)                      # (sec, nanosec) of the joint state in work
         self._publishers_seen = 1
+        self._unnamed_since = {}                  # publisher count -> first seen unnamed
         # franka_ros2 applies the last command forever: a silent or stopped robot gets one
         # zero torque and no more commands (core.robot_watchdog)
         self.watchdog = RobotWatchdog(p["robot_silence_s"], p["robot_frozen_s"])
         # one 100 Hz timer for both checks: each timer is a wake-up of the executor
         self.create_timer(0.01, self._every_10_ms)
-        self.create_timer(1.0, self._check_command_publishers)
+        # 0.1 s: a second command publisher that lives 0.1 s in the graph is seen
+        self.create_timer(0.1, self._check_command_publishers)
         # every object of the start-up out of the garbage collector's way: its full
         # collections then do not walk rclpy, numpy and Pinocchio at 1 kHz (p99)
         gc.collect()
@@ -322,7 +327,8 @@ class ControllerNode(Node):
             vision_wait_timeout_s=float(p["vision_wait_timeout_s"]), feature_index=fi,
             alpha_range=(float(alpha_range[0]), float(alpha_range[1])),
             max_innovation_px=float(p["max_innovation_px"]),
-            max_innovation_log_alpha=float(p["max_innovation_log_alpha"]), workspace=box,
+            max_innovation_log_alpha=float(p["max_innovation_log_alpha"]),
+            max_innovation_rot_rad=float(p["max_innovation_rot_rad"]), workspace=box,
             gravity_in_command=not self.robot_comp, ramp_at_start=True,
             arming="auto" if p["auto_arm"] else "service", torque_scale=scale)
         self.limiter = TorqueLimiter(tau_max * scale, dtau_max)
@@ -493,8 +499,14 @@ class ControllerNode(Node):
         topic = self.p["commands_topic"]
         n = self.count_publishers(topic)
         if n > 1 and n != self._publishers_seen:
-            others = [f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-                      for i in self.get_publishers_info_by_topic(topic)
+            infos = self.get_publishers_info_by_topic(topic)
+            unnamed = [i for i in infos if i.node_name in ("", "_NODE_NAME_UNKNOWN_")]
+            now = time.monotonic()
+            if (unnamed or len(infos) < n) and \
+                    now - self._unnamed_since.setdefault(n, now) < 3.0:
+                return      # discovery gives an endpoint before its node's name: look again
+            self._unnamed_since.clear()
+            others = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos
                       if i.node_name != self.get_name()]
             self.log.warning(f"{n} publishers on {topic}: another node also sends torques "
                              f"({', '.join(others) or 'unknown'}); the robot applies both "
@@ -625,11 +637,17 @@ class ControllerNode(Node):
             self._check_stop()
 
     def _check_robot(self):
-        """Timer: a silent robot (no joint state for robot_silence_s) stops commanding."""
-        if self.deferred is None:                  # not we are waiting (vision_delay_s)
-            why = self.watchdog.check(time.monotonic())
-            if why:
-                self._stop_commanding(why)
+        """Timer: a silent robot (no joint state for robot_silence_s) stops commanding.
+
+        Counted from the last joint state or its answer; while a joint state waits for a
+        frame's measurement (vision_delay_s) the robot may wait for us as long as
+        vision_wait_timeout_s more.
+        """
+        grace = 0.0 if self.deferred is None else self.rt.cfg.vision_wait_timeout_s
+        why = self.watchdog.check(time.monotonic(), grace)
+        if why:
+            self.deferred = None                   # the zero torque answers it
+            self._stop_commanding(why)
 
     def _stop_commanding(self, why):
         safe = "zero torque" if self.robot_comp else "g(q)"
