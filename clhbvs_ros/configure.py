@@ -112,6 +112,10 @@ def parameters(scenario, scenario_path, references):
         "reference_sequence": list(s.sequence), "switch_period_s": float(s.switch_period_s),
         "base_frame": base})
     out["feature_node"].update({"tag_family": s.tag_family, "tag_id": int(s.tag_id)})
+    if s.board is not None:         # a board: every corner with its id (docs/scenarios.md)
+        out["feature_node"]["board_tag_ids"] = [int(t) for t in s.board.tag_ids]
+        out["teach_reference"]["board_points_m"] = [
+            float(v) for v in s.board.points_board().ravel()]
     out["homography_node"].update({"reference_files": files, "reference": s.sequence[0],
                                    # the rotation prior of references without a normal
                                    "joint_prefix": prefix, "robot_model": model,

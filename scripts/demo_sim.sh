@@ -11,7 +11,7 @@ usage() {
   cat <<'EOF'
 Usage: bash scripts/demo_sim.sh [--scenario FILE] [--controller cl|ad] [--duration S]
                                 [--out DIR] [--realtime] [--network] [--plant ideal|realistic]
-                                [--learning-law L]
+                                [--learning-law L] [--occlude ID:T0:DURATION ...]
   --scenario FILE   a scenario YAML (config/scenarios/*.yaml): its references are taught in
                     simulation into DIR/references, the nodes' parameter files written from
                     it into DIR/params, its schedule run. Default: the paper's scenario with
@@ -30,6 +30,9 @@ Usage: bash scripts/demo_sim.sh [--scenario FILE] [--controller cl|ad] [--durati
                     RealSense run (config/fr3/, scenario config/scenarios/fr3.yaml), against
                     the bridge's franka_ros2 profile (default: panda, the paper's set-up)
   --learning-law L  paper (eq. 30, default) or ie_hold (docs/design.md)
+  --occlude ID:T0:D hide tag ID (a tag id, or Q_TAG: the tag that holds Q) from sim time T0
+                    for D seconds in the bridge's images (repeatable; on top of the
+                    scenario's occlusions: section, docs/scenarios.md#occlusions)
   --network         let other machines reach the nodes (ROS_AUTOMATIC_DISCOVERY_RANGE=
                     SUBNET); default LOCALHOST, on a private ROS_DOMAIN_ID (docs/security.md)
 Leaves DIR with bag/, fig5.png, run.csv, table.md (Table II analog from the run's own
@@ -40,6 +43,7 @@ die() { echo "demo_sim: error: $*" >&2; exit 2; }
 SCENARIO=""; CONTROLLER=cl; DURATION=""; OUT=""; MODE=lockstep; ROBOT=panda; GRAPH=local
 PLANT=ideal
 LAW=paper
+OCCLUDE=()
 # Options: one case each; a new option sets a variable here and is used below.
 while [[ $# -gt 0 ]]; do
   case "$1" in
@@ -53,6 +57,9 @@ while [[ $# -gt 0 ]]; do
     --network) GRAPH=network; shift ;;
     --plant) PLANT="${2:-}"; [[ -n "$PLANT" ]] || die "--plant needs a name"; shift 2 ;;
     --learning-law) LAW="${2:-}"; shift 2 ;;
+    --occlude) [[ "${2:-}" =~ ^[A-Za-z0-9_]+:[0-9.]+:[0-9.]+$ ]] ||
+        die "--occlude must be ID:T0:DURATION (e.g. Q_TAG:8:2), got '${2:-}'"
+      OCCLUDE+=("'$2'"); shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) die "unknown option '$1' (see --help)" ;;
   esac
@@ -146,11 +153,15 @@ ENCODING=(-p image_encoding:=mono8); [[ $ROBOT == fr3 ]] && ENCODING=()
 WINDOW=(-p detection_window:=false); [[ $MODE == realtime ]] && WINDOW=(-p detection_window:=true)
 ARMATURE="[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"
 [[ $MODE == realtime ]] && ARMATURE="[0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1]"
-TOPICS="['/joint_states','/effort_controller/commands','/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/scalars','/clhbvs/reference','/clhbvs/scene/corners','/clhbvs/scene/plane_normal','/clhbvs/scene/plane_offset','/clhbvs/markers','/ground_truth/camera_pose','/ground_truth/tag_corners','/ground_truth/scenario','/clock']"
+TOPICS="['/joint_states','/effort_controller/commands','/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/homography/used_points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/scalars','/clhbvs/reference','/clhbvs/scene/corners','/clhbvs/scene/plane_normal','/clhbvs/scene/plane_offset','/clhbvs/markers','/ground_truth/camera_pose','/ground_truth/tag_corners','/ground_truth/scenario','/clock']"
+OCCLUSIONS=()
+if [[ ${#OCCLUDE[@]} -gt 0 ]]; then
+  OCCLUSIONS=(-p "occlusions:=[$(IFS=,; echo "${OCCLUDE[*]}")]")
+fi
 RECORDER_ARGS=()
 if [[ $ROBOT == fr3 ]]; then   # franka_ros2's and realsense2_camera's names (config/fr3/recorder.yaml)
   RECORDER_ARGS=(--params-file "$PARAMS/recorder.yaml")
-  TOPICS="['/franka/joint_states','/joint_states','/effort_controller/commands','/camera/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/scalars','/clhbvs/reference','/clhbvs/scene/corners','/clhbvs/scene/plane_normal','/clhbvs/scene/plane_offset','/clhbvs/markers','/ground_truth/camera_pose','/ground_truth/tag_corners','/ground_truth/scenario','/clock']"
+  TOPICS="['/franka/joint_states','/joint_states','/effort_controller/commands','/camera/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/homography/used_points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/scalars','/clhbvs/reference','/clhbvs/scene/corners','/clhbvs/scene/plane_normal','/clhbvs/scene/plane_offset','/clhbvs/markers','/ground_truth/camera_pose','/ground_truth/tag_corners','/ground_truth/scenario','/clock']"
 fi
 start=$(date +%s.%N)
 echo "demo_sim: $CONTROLLER-HBVS on $ROBOT ($PLANT plant), scenario $NAME, $DURATION s sim, $MODE, ROS_DOMAIN_ID=$ROS_DOMAIN_ID, discovery $ROS_AUTOMATIC_DISCOVERY_RANGE -> $OUT"
@@ -164,7 +175,8 @@ start_node "$OUT/logs/controller_node.log" controller_node --ros-args --params-f
 start_node "$OUT/logs/sim_bridge.log" sim_bridge --ros-args --params-file "$PARAMS/sim_bridge.yaml" \
   -p "mode:=$MODE" -p wait_for_subscribers:=2 -p wait_in_realtime:=true "${ENCODING[@]}" \
   -p "joint_armature:=$ARMATURE" -p lockstep_timeout_s:=10.0 -p "plant:=$PLANT" \
-  -p "wait_for_publishers:=['/homography/points','/features/corners','/clhbvs/scalars']"
+  -p "wait_for_publishers:=['/homography/points','/features/corners','/clhbvs/scalars']" \
+  "${OCCLUSIONS[@]}"
 STOP=$(python -c "print(float('$DURATION'))")
 node_cmd recorder
 if ! "${CLHBVS_CMD[@]}" --ros-args "${RECORDER_ARGS[@]}" -p "output:=$OUT/bag" -p "topics:=$TOPICS" \

@@ -47,10 +47,19 @@ except ScenarioError as exc:
     sys.exit(f"teach_references: error: {exc}")
 print(s.name, s.tag_family, s.tag_id, repr(s.tag_side_m), model_names(s.model_path)[0])
 print(" ".join(s.references))
+b = s.board     # a board: every corner with its id, the normal from the board pose
+print("" if b is None else f"board_tag_ids:={list(b.tag_ids)} board_points_m:="
+      f"{[round(float(v), 9) for v in b.points_board().ravel()]}".replace(" ", ""))
 EOF
 ); then exit 2; fi
 read -r NAME FAMILY TAG_ID SIDE PREFIX <<<"$(head -n 1 <<<"$info")"
-POSES="$(tail -n 1 <<<"$info")"
+POSES="$(sed -n 2p <<<"$info")"
+BOARD="$(sed -n 3p <<<"$info")"
+FEATURE_BOARD=(); TEACH_BOARD=()
+if [[ -n "$BOARD" ]]; then
+  read -r B_IDS B_POINTS <<<"${BOARD/board_points_m/ board_points_m}"
+  FEATURE_BOARD=(-p "$B_IDS"); TEACH_BOARD=(-p "$B_POINTS")
+fi
 OUT="${OUT:-$ROOT/results/references/$NAME}"
 mkdir -p "$OUT"
 OUT="$(realpath "$OUT")"
@@ -70,10 +79,10 @@ for pose in $POSES; do
   start_node "$LOGS/bridge_$pose.log" sim_bridge --ros-args -p "scenario:=$SCENARIO" \
     -p mode:=realtime -p "initial_pose:=$pose" -p "joint_prefix:=$PREFIX"
   start_node "$LOGS/features_$pose.log" feature_node --ros-args -p "tag_family:=$FAMILY" \
-    -p "tag_id:=$TAG_ID"
+    -p "tag_id:=$TAG_ID" "${FEATURE_BOARD[@]}"
   if ! "$CLHBVS_LIB/teach_reference" --ros-args -p "output:=$OUT/reference_$pose.yaml" \
         -p "name:=$pose" -p "tag_side_m:=$SIDE" -p "frames:=$FRAMES" \
-        -p "joint_prefix:=$PREFIX" > "$LOGS/teach_$pose.log" 2>&1; then
+        -p "joint_prefix:=$PREFIX" "${TEACH_BOARD[@]}" > "$LOGS/teach_$pose.log" 2>&1; then
     tail -n 5 "$LOGS"/*"_$pose.log" >&2
     echo "teach_references: teaching $pose failed (logs in $LOGS)" >&2
     exit 1

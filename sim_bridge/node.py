@@ -35,6 +35,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
 from clhbvs_ros.nodes.cdr import CdrError, clock, JointStateSerializer, parse_float64_multiarray
+from clhbvs_ros.core.board import hidden_tags
 from clhbvs_ros.lib.paths import config_path
 from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run
 
@@ -117,6 +118,9 @@ PARAMETERS = {
     "fault_start_s": (-1.0, "fault injection window start [s sim time] (< 0: no faults)"),
     "fault_duration_s": (0.0, "fault injection window length [s]"),
     "fault_occlude": (False, "in the window: black images (tag occluded)"),
+    "occlusions": ([""], "tags hidden on a schedule, each ID:T0:DURATION (ID a tag id or "
+                   "Q_TAG, the tag that holds Q; sim seconds), on top of the scenario's "
+                   "occlusions section (docs/scenarios.md#occlusions)"),
     "fault_drop_fraction": (0.0, "in the window: this fraction of frames is not published"),
     "fault_latency_s": (0.0, "in the window: images are published this long after capture "
                         "[s sim time]"),
@@ -211,6 +215,7 @@ class SimBridge(Node):
                                       plant=self.plant)
         except SceneError as exc:
             raise ConfigError(str(exc)) from None
+        self.occlusions = self._occlusions(p)
         self.lock = threading.Lock()
         self.names = [f"{p['joint_prefix']}joint{i}" for i in range(1, 8)]
         self.republish_ticks = max(1, int(round(1.0 / (p["republish_rate_hz"] * self.phys.dt))))
@@ -573,6 +578,24 @@ class SimBridge(Node):
         info.p = np.hstack([K, np.zeros((3, 1))]).ravel().tolist()
         return info
 
+    def _occlusions(self, p):
+        """The scenario's occlusions and the parameter's (core.board.Occlusion list)."""
+        from clhbvs_ros.core.board import BoardError, parse_occlusion
+        from .scene import tag_geoms
+        sc = self.scenario
+        self.tag_geoms = tag_geoms(self.phys.model, sc)
+        q_tag = sc.board.tag_of(sc.feature_index) if sc.board is not None else sc.tag_id
+        out = list(sc.occlusions or [])
+        for text in (x for x in p["occlusions"] if x):
+            try:
+                out.append(parse_occlusion(text, list(self.tag_geoms), q_tag))
+            except BoardError as exc:
+                raise ParameterError(f"parameter occlusions: {exc}") from None
+        for o in out:
+            self.get_logger().info(f"tag {o.tag_id} hidden from t = {o.start_s:g} s for "
+                                   f"{o.duration_s:g} s")
+        return out
+
     def _render_loop(self):
         """Render thread: owns the GL context and a copy of the state."""
         from .physics import CameraRenderer
@@ -617,11 +640,13 @@ class SimBridge(Node):
             t0 = time.perf_counter()
             fault = f_start >= 0 and f_start <= t < f_end
             qpos = exposure[-1]
-            img = cam.render(qpos, occlude=fault and self.p["fault_occlude"])
+            hidden = [self.tag_geoms[g] for g in hidden_tags(self.occlusions, t)]
+            img = cam.render(qpos, occlude=fault and self.p["fault_occlude"], hidden=hidden)
             if len(exposure) > 1:                 # motion blur: mean over the exposure
                 acc = img.astype(np.float32)
                 for q_sub in exposure[:-1]:
-                    acc += cam.render(q_sub, occlude=fault and self.p["fault_occlude"])
+                    acc += cam.render(q_sub, occlude=fault and self.p["fault_occlude"],
+                                      hidden=hidden)
                 img = (acc / len(exposure)).round().astype(np.uint8)
             n_frame += 1
             dropped = fault and int(n_frame * drop) > int((n_frame - 1) * drop)

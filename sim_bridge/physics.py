@@ -189,6 +189,10 @@ def grey(rgb):
     return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
 
 
+#: Geom group of hidden tags (not rendered, like the robot's group 1).
+HIDDEN_GROUP = 5
+
+
 class CameraRenderer:
     """Renders the eye-in-hand camera from a *copy* of the state (own MjData, own GL context).
 
@@ -207,13 +211,24 @@ class CameraRenderer:
         for g in range(len(self.option.geomgroup)):
             self.option.geomgroup[g] = 1 if g == SCENE_GROUP else 0
 
-    def render(self, qpos, occlude=False):
-        """RGB image (H, W, 3) uint8 of the camera at joint positions qpos."""
+    def render(self, qpos, occlude=False, hidden=()):
+        """RGB image (H, W, 3) uint8 of the camera at joint positions qpos.
+
+        ``occlude``: a black image; ``hidden``: geom ids not drawn (hidden tags, see
+        :func:`~sim_bridge.scene.tag_geoms`).
+        """
         d = self.data
         d.qpos[:] = qpos
         mujoco.mj_kinematics(self.model, d)      # poses lag qpos after mj_step otherwise
         mujoco.mj_camlight(self.model, d)
-        self.renderer.update_scene(d, camera=self.camera, scene_option=self.option)
+        groups = self.model.geom_group
+        for g in hidden:                         # a group the camera does not render
+            groups[g] = HIDDEN_GROUP
+        try:
+            self.renderer.update_scene(d, camera=self.camera, scene_option=self.option)
+        finally:
+            for g in hidden:
+                groups[g] = SCENE_GROUP
         img = self.renderer.render()
         if occlude:
             img[:] = 0

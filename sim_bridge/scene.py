@@ -97,6 +97,22 @@ def build_scene(scenario, desk_rgba=(0.55, 0.45, 0.35, 1.0)):
     if site is not None:
         site.pos = scenario.e_t_c
         site.quat = _quat_from_matrix(scenario.e_R_c)
+    if getattr(scenario, "board", None) is not None:
+        _add_board(spec, scenario, desk_rgba)
+    else:
+        _add_tag(spec, scenario, desk_rgba)
+    # -- lights, no shadows ---------------------------------------------------------------
+    for pos in ([0.5, 0.0, 1.5], [0.0, 0.8, 1.2]):
+        light = spec.worldbody.add_light(pos=pos, dir=-np.asarray(pos) / np.linalg.norm(pos))
+        light.castshadow = False
+    try:
+        return spec.compile()
+    except Exception as exc:
+        raise SceneError(f"cannot compile the scene: {exc}") from None
+
+
+def _add_tag(spec, scenario, desk_rgba):
+    """One tag (geom ``apriltag``) on its support."""
     # -- tag: a thin box whose top face carries the texture ----------------------------
     corners = scenario.corners_world
     if corners.shape[0] != 4:
@@ -136,14 +152,59 @@ def build_scene(scenario, desk_rgba=(0.55, 0.45, 0.35, 1.0)):
                             size=list(SUPPORT_HALF_SIZE), pos=top - normal * SUPPORT_HALF_SIZE[2],
                             quat=_quat_from_matrix(R_support), rgba=list(desk_rgba),
                             contype=0, conaffinity=0, group=SCENE_GROUP)
-    # -- lights, no shadows ---------------------------------------------------------------
-    for pos in ([0.5, 0.0, 1.5], [0.0, 0.8, 1.2]):
-        light = spec.worldbody.add_light(pos=pos, dir=-np.asarray(pos) / np.linalg.norm(pos))
-        light.castshadow = False
-    try:
-        return spec.compile()
-    except Exception as exc:
-        raise SceneError(f"cannot compile the scene: {exc}") from None
+
+
+#: White plate of a board around its tags' black squares, in tag sides.
+BOARD_MARGIN_SIDES = 0.5
+
+
+def _add_board(spec, scenario, desk_rgba):
+    """A board's tags (geoms ``apriltag_<id>``, each its own texture) on a white plate.
+
+    Each tag is the single tag's textured box (black square plus white margin) at its centre
+    in the board plane; the plate (white) and the support lie behind, so that a hidden tag
+    (:class:`~sim_bridge.physics.CameraRenderer`) shows the white plate.
+    """
+    b = scenario.board
+    x_b, y_b, normal = b.b_R_board[:, 0], b.b_R_board[:, 1], b.b_R_board[:, 2]
+    # the single tag's box axes (x along lt -> ... see _add_tag): x = -x_b, y = -y_b
+    R = np.column_stack([-x_b, -y_b, normal])
+    thick = 0.0005
+    for tag_id, c in zip(b.tag_ids, b.centres):
+        img, frac = tag_texture(scenario.tag_family, int(tag_id))
+        name = f"apriltag_{int(tag_id)}"
+        tex = spec.add_texture(name=name, type=mujoco.mjtTexture.mjTEXTURE_2D,
+                               width=img.shape[1], height=img.shape[0], nchannel=3)
+        tex.data = img.tobytes()
+        mat = spec.add_material(name=name)
+        mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = name
+        half = 0.5 * b.side_m / frac
+        centre = b.b_t_board + b.b_R_board[:, :2] @ c
+        spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX,
+                                size=[half, half, thick], pos=centre - normal * thick,
+                                quat=_quat_from_matrix(R), material=name,
+                                contype=0, conaffinity=0, group=SCENE_GROUP)
+    lo = b.centres.min(axis=0) - (0.5 + BOARD_MARGIN_SIDES) * b.side_m
+    hi = b.centres.max(axis=0) + (0.5 + BOARD_MARGIN_SIDES) * b.side_m
+    mid = b.b_t_board + b.b_R_board[:, :2] @ (0.5 * (lo + hi))
+    plate = mid - normal * (2 * thick)                  # the plate's face, behind the tags
+    spec.worldbody.add_geom(name="board", type=mujoco.mjtGeom.mjGEOM_BOX,
+                            size=[*(0.5 * (hi - lo)), thick], pos=plate - normal * thick,
+                            quat=_quat_from_matrix(b.b_R_board), rgba=[1.0, 1.0, 1.0, 1.0],
+                            contype=0, conaffinity=0, group=SCENE_GROUP)
+    R_support = support_frame(normal)
+    top = plate - normal * (2 * thick)
+    spec.worldbody.add_geom(name="desk", type=mujoco.mjtGeom.mjGEOM_BOX,
+                            size=list(SUPPORT_HALF_SIZE), pos=top - normal * SUPPORT_HALF_SIZE[2],
+                            quat=_quat_from_matrix(R_support), rgba=list(desk_rgba),
+                            contype=0, conaffinity=0, group=SCENE_GROUP)
+
+
+def tag_geoms(model, scenario):
+    """{tag id: geom id} of the tags of the scene (a board's, or the one tag)."""
+    if getattr(scenario, "board", None) is not None:
+        return {int(t): model.geom(f"apriltag_{int(t)}").id for t in scenario.board.tag_ids}
+    return {int(scenario.tag_id): model.geom("apriltag").id}
 
 
 def camera_intrinsics(model, name="camera_color"):

@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from . import homography
+from .board import BoardTracker, hidden_tags
 from .baselines import BASELINES
 from .cl_hbvs import CLHBVSController, Gains
 from .cramer_rao import CramerRaoBound
@@ -288,7 +289,8 @@ class OfflineSimulation:
             if name != ref_name:
                 ref_name = name
                 ref = self.references[name]
-                tracker = homography.HomographyTracker(K, ref.p_r)
+                tracker = BoardTracker(K, ref.p_r) if sc.board is not None else \
+                    homography.HomographyTracker(K, ref.p_r)
                 seg = rt.seq_index
             q, dq = plant.measure_joints(d.qpos, d.qvel, plant_rng)   # what the robot reports
             if blur_n:
@@ -304,8 +306,18 @@ class OfflineSimulation:
                 in_view = bool(np.all(c_x[:, 2] > 0) and np.all(p_all >= 0)
                                and np.all(p_all[:, 0] <= W - 1) and np.all(p_all[:, 1] <= Hh - 1))
                 R_prior = c_R_b @ ref.c_R_b.T if tracker.n_r is None else None
+                hidden = hidden_tags(sc.occlusions, t) if sc.occlusions else ()
                 try:
-                    hres = tracker.update(p_all, R_prior=R_prior)
+                    if sc.board is not None:     # the points of the tags not hidden
+                        seen = np.array([i for i in range(len(p_all))
+                                         if sc.board.tag_of(i) not in hidden], dtype=int)
+                        bmeas = tracker.update(p_all[seen], seen, R_prior=R_prior)
+                        hres, points = bmeas.result, bmeas.points
+                    elif hidden:
+                        raise homography.HomographyError("the tag is hidden")
+                    else:
+                        hres = tracker.update(p_all, R_prior=R_prior)
+                        points = np.column_stack([p_all, np.ravel(hres.alpha)])
                 except homography.HomographyError:
                     if rt.measurement_t is None and not due and not rt.queue:
                         raise
@@ -315,8 +327,7 @@ class OfflineSimulation:
                         crb.add(c_R_b, c_t_b)
                     k_due = k + int(round(plant.frame_latency(plant_rng, self.vision_delay_s)
                                           / self.dt))
-                    item = (k_due, k, t, name, np.column_stack([p_all, np.ravel(hres.alpha)]),
-                            hres.R)
+                    item = (k_due, k, t, name, points, hres.R)
                     frames[t] = (in_view, p_all, ref.n_r)
                     j = len(due)
                     while j and due[j - 1][:2] > item[:2]:   # delivery order (jitter)

@@ -494,7 +494,10 @@ class ControllerRuntime:
         else:
             W, H = self.image_size
             m = cfg.image_margin_px
-            u, v = pts[:, 0], pts[:, 1]
+            # a board's points come through its homography, seen or not: only Q must be in
+            # the image (core.board); a tag's 4 corners are all seen
+            q_only = pts[cfg.feature_index:cfg.feature_index + 1] if n_ref > 4 else pts
+            u, v = q_only[:, 0], q_only[:, 1]
             a = pts[cfg.feature_index, 2]
             if u.min() < -m or u.max() > W + m or v.min() < -m or v.max() > H + m:
                 why = f"a point lies outside the {W}x{H} image: u, v = " \

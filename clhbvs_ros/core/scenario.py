@@ -10,6 +10,7 @@ import os
 
 import numpy as np
 
+from .board import BoardError, parse_board, parse_occlusions, parse_translation_feature
 from .cl_hbvs import Gains
 from .plant import parse_plants, PlantError
 from .robot_model import PACKAGE_MODELS, resolve_model_path
@@ -44,6 +45,8 @@ class Scenario:
     gains: Gains
     x_hat0: np.ndarray
     plants: dict = None      # name -> core.plant.Plant (built-ins ideal, realistic included)
+    board: object = None     # core.board.Board of tag.board (None: one tag, corners_world)
+    occlusions: list = None  # core.board.Occlusion list of the file's occlusions section
 
     def plant(self, name):
         """Return the :class:`~clhbvs_ros.core.plant.Plant` called ``name``.
@@ -146,8 +149,10 @@ def parse_scenario(data, base_dir="."):
     if not (0.0 <= K[0, 2] <= size[0] and 0.0 <= K[1, 2] <= size[1]):
         raise ScenarioError(f"field 'camera.K': principal point ({K[0, 2]}, {K[1, 2]}) is "
                             f"outside the {size[0]:g}x{size[1]:g} image")
+    board = _board(s)
     try:
-        corners = np.asarray(_get(s, "tag.corners_world"), dtype=float)
+        corners = board.points_world() if board is not None else \
+            np.asarray(_get(s, "tag.corners_world"), dtype=float)
     except (TypeError, ValueError):
         raise ScenarioError(f"field 'tag.corners_world' must be a list of [x, y, z], "
                             f"got {_get(s, 'tag.corners_world')!r}") from None
@@ -160,12 +165,17 @@ def parse_scenario(data, base_dir="."):
         raise ScenarioError(f"field 'tag.corners_world' is not coplanar (out-of-plane "
                             f"spread {sv[2]:.3g} m): {corners.tolist()}")
     scale = float(sv[0])
-    for i, j, k in itertools.combinations(range(corners.shape[0]), 3):
+    # (a board's corners line up across tags by design: its tags are checked by parse_board)
+    for i, j, k in itertools.combinations(range(corners.shape[0] if board is None else 0), 3):
         area = np.linalg.norm(np.cross(corners[j] - corners[i], corners[k] - corners[i]))
         if area < 1e-6 * scale ** 2:
             raise ScenarioError(f"field 'tag.corners_world': corners {i + 1}, {j + 1}, {k + 1} "
                                 f"are collinear: {corners.tolist()}")
-    feature = int(_scalar(s, "tag.translation_feature", nonnegative=True))
+    if board is not None:
+        feature = _board_call(parse_translation_feature, _get(s, "tag.translation_feature"),
+                              board)
+    else:
+        feature = int(_scalar(s, "tag.translation_feature", nonnegative=True))
     if feature >= corners.shape[0]:
         raise ScenarioError(f"field 'tag.translation_feature' = {feature} is not a corner index")
     refs_raw = _get(s, "references")
@@ -206,18 +216,36 @@ def parse_scenario(data, base_dir="."):
         e_R_c=_rotation(s, "camera.flange_T_camera.R"),
         e_t_c=_vector(s, "camera.flange_T_camera.t", 3),
         tag_family=str(s.get("tag", {}).get("family", "tag36h11")),
-        tag_id=int(s.get("tag", {}).get("id", 0)),
+        tag_id=board.tag_ids[0] if board is not None else int(s.get("tag", {}).get("id", 0)),
         tag_side_m=_scalar(s, "tag.side_m", positive=True),
         corners_world=corners, feature_index=feature, references=references,
         switch_period_s=_scalar(s, "schedule.switch_period_s", positive=True),
         sequence=[str(n) for n in sequence], gains=gains,
-        x_hat0=_vector(s, c + "x_hat0", 3), plants=plants)
+        x_hat0=_vector(s, c + "x_hat0", 3), plants=plants, board=board)
+    tag_ids = board.tag_ids if board is not None else (scenario.tag_id,)
+    q_tag = board.tag_of(feature) if board is not None else scenario.tag_id
+    scenario.occlusions = _board_call(parse_occlusions, s.get("occlusions"), tag_ids, q_tag)
     if scenario.switch_period_s < 1.0 / scenario.camera_rate_hz:
         raise ScenarioError(f"field 'schedule.switch_period_s' = {scenario.switch_period_s:g} "
                             f"s is shorter than one camera frame (1 / camera.rate_hz = "
                             f"{1.0 / scenario.camera_rate_hz:g} s)")
     check_robot_and_views(scenario)
     return scenario
+
+
+def _board_call(fn, *args):
+    try:
+        return fn(*args)
+    except BoardError as exc:
+        raise ScenarioError(str(exc)) from None
+
+
+def _board(s):
+    """The scenario's tag.board (:class:`~clhbvs_ros.core.board.Board`) or None."""
+    raw = s.get("tag", {}).get("board") if isinstance(s.get("tag"), dict) else None
+    if raw is None:
+        return None
+    return _board_call(parse_board, raw, _scalar(s, "tag.side_m", positive=True))
 
 
 def check_robot_and_views(sc):

@@ -2,7 +2,9 @@
 
 Subscribes sensor_msgs/Image and sensor_msgs/CameraInfo (paired by identical stamps),
 publishes the 4 corners in pixels, Q1..Q4 in the AprilTag library's order (lb, rb, rt, lt),
-as points (x = u, y = v, z = 0) with the image's header. A frame without a valid tag
+as points (x = u, y = v, z = 0) with the image's header. With ``board_tag_ids`` (a board,
+docs/scenarios.md#boards): every visible corner of the board's tags, z = its point id
+(``4 i + c``: corner c of the i-th tag), in any number. A frame without a valid tag
 (not found, wrong id, several candidates, partially outside, bad encoding or size, K all
 zeros) publishes an explicit "invalid" message: the image's header and *no* points, so that
 consumers know at once that this frame gives no measurement; a throttled warning names
@@ -29,6 +31,9 @@ from clhbvs_ros.vision.tag_features import (check_intrinsics, FeatureError, imag
 PARAMETERS = {
     "tag_family": ("tag36h11", "AprilTag family"),
     "tag_id": (0, "id of the tag whose corners are Q1..Q4"),
+    "board_tag_ids": ([-1], "a board's tag ids in its order (docs/scenarios.md#boards): every "
+                      "visible corner is published with its point id 4 i + c in z; [-1]: "
+                      "one tag (tag_id), its 4 corners in order, z = 0"),
     "border_margin_px": (2.0, "reject tags with a corner closer than this to the border [px]"),
     "max_hamming": (0, "reject detections with more corrected bits (partly hidden tags)"),
     "detection_window": (False, "detect in a window around the previous frame's tag first "
@@ -70,11 +75,20 @@ class FeatureNode(Node):
         super().__init__("feature_node")
         p = declare(self, PARAMETERS)
         self.p = p
+        board = [int(t) for t in p["board_tag_ids"] if int(t) >= 0]
+        if len(set(board)) != len(board):
+            raise ConfigError(f"parameter board_tag_ids = {board}: ids must be unique")
+        self.board = bool(board)
         try:
-            self.extractor = TagFeatureExtractor(p["tag_family"], p["tag_id"],
-                                                 p["border_margin_px"], p["max_hamming"],
-                                                 p["detection_window"],
-                                                 p["full_frame_every"])
+            if board:
+                from clhbvs_ros.vision.board_features import BoardFeatureExtractor
+                self.extractor = BoardFeatureExtractor(p["tag_family"], board,
+                                                       p["border_margin_px"], p["max_hamming"])
+            else:
+                self.extractor = TagFeatureExtractor(p["tag_family"], p["tag_id"],
+                                                     p["border_margin_px"], p["max_hamming"],
+                                                     p["detection_window"],
+                                                     p["full_frame_every"])
         except ValueError:
             raise ConfigError(f"parameter tag_family = {p['tag_family']!r} is not an AprilTag "
                               f"family (e.g. tag36h11, tag25h9, tag16h5)") from None
@@ -99,7 +113,8 @@ class FeatureNode(Node):
         self.warn = Throttle(self.get_logger())
         self.processed = 0
         self.proc_ms = []
-        self.get_logger().info(f"feature_node: {p['tag_family']} id {p['tag_id']} on "
+        what = f"board ids {board}" if board else f"id {p['tag_id']}"
+        self.get_logger().info(f"feature_node: {p['tag_family']} {what} on "
                                f"{p['image_topic']} -> {p['features_topic']}")
 
     def on_info(self, msg):
@@ -149,6 +164,9 @@ class FeatureNode(Node):
             gray = image_to_gray(img.encoding, img.height, img.width, img.step, img.data)
             D = np.array(info.d, dtype=float) if self.p["undistort"] and len(info.d) else None
             corners = self.extractor.extract(gray, K, D)
+            ids = np.zeros(len(corners))
+            if self.board:                  # (corners, point ids): the id in z
+                corners, ids = corners
         except FeatureError as exc:
             self.warn("warning", str(exc).split(" (")[0], f"frame at t = {t:.3f} s: {exc}")
             corners, reason = (), str(exc)
@@ -158,7 +176,8 @@ class FeatureNode(Node):
             corners, reason = (), f"{type(exc).__name__}: {exc}"
         out = PolygonStamped()              # no points: explicit "no valid tag"
         out.header = header
-        out.polygon.points = [Point32(x=float(u), y=float(v), z=0.0) for u, v in corners]
+        out.polygon.points = [Point32(x=float(u), y=float(v), z=float(i))
+                              for (u, v), i in zip(corners, ids)] if len(corners) else []
         self.pub.publish(out)
         if self.pub_debug is not None:
             self._publish_debug(header, gray, corners, reason)

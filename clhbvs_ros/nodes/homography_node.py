@@ -10,7 +10,16 @@ Holds the reference pixels p_r of the active reference pose (a file of
   translation of eq. 2, *unitless*); frame_id = current camera, child_frame_id = the name
   of the active reference pose (so that a consumer can tell which reference it is against);
 * ``/homography/points`` geometry_msgs/PolygonStamped: per point (u, v, alpha_i);
-* ``/homography/normal`` geometry_msgs/Vector3Stamped: n_r in the reference camera frame.
+* ``/homography/normal`` geometry_msgs/Vector3Stamped: n_r in the reference camera frame;
+* ``/homography/used_points`` diagnostic_msgs/DiagnosticArray: the count and ids of the
+  points the estimate used (and a board's outliers and unseen ids; count 0: no measurement).
+
+A reference of more than 4 points is a board's (docs/scenarios.md#boards): the features'
+z is each point's id, any subset of >= 4 points is used with a robust estimate
+(:mod:`clhbvs_ros.core.board`), and ``/homography/points`` holds every point of the
+reference (pixel through G, seen or not, alpha through H), so that Q's pixel comes also
+when Q is hidden. Fewer than 4 consistent points: the invalid message, one log line when
+it starts and one when it ends.
 
 Degenerate geometry, a reprojection error above ``max_reprojection_px``, an ambiguous
 decomposition, or an "invalid" (empty) feature message: only an explicit "invalid" message
@@ -33,12 +42,14 @@ import time
 
 import mujoco
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point32, PolygonStamped, TransformStamped, Vector3Stamped
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import String
 
 from clhbvs_ros.core import homography as hg
+from clhbvs_ros.core.board import BoardTracker, TooFewPoints
 from clhbvs_ros.core.geometry import rotation_error
 from clhbvs_ros.nodes.common import (ConfigError, declare, reliable, ROBOT_PARAMETERS, run,
                                      Throttle, TypeWatch, unspun_node)
@@ -60,6 +71,10 @@ PARAMETERS = {
     "transform_topic": ("/homography/transform", "output R_tilde (TransformStamped)"),
     "points_topic": ("/homography/points", "output u, v, alpha per point (PolygonStamped)"),
     "normal_topic": ("/homography/normal", "output plane normal (Vector3Stamped)"),
+    "used_points_topic": ("/homography/used_points", "output per frame: how many and which "
+                          "point ids the estimate used (diagnostic_msgs/DiagnosticArray)"),
+    "inlier_px": (3.0, "a board (reference of > 4 points): a seen point farther than this "
+                  "from the best hypothesis' transfer is left out of the estimate [px]"),
     "camera_frame": ("camera_color_optical_frame", "frame id of the current camera"),
     "reference_frame": ("reference_camera_optical_frame", "frame id of n_r's message"),
     # the rotation prior (reference files without normal): controller_node's robot
@@ -125,6 +140,9 @@ class HomographyNode(Node):
                                             reliable(10))
         self.pub_pts = self.create_publisher(PolygonStamped, p["points_topic"], reliable(10))
         self.pub_n = self.create_publisher(Vector3Stamped, p["normal_topic"], reliable(10))
+        self.pub_used = self.create_publisher(DiagnosticArray, p["used_points_topic"],
+                                              reliable(10))
+        self.too_few = None                     # the last "fewer than 4 points" reason
         self.create_subscription(PolygonStamped, p["features_topic"], self.on_features,
                                  reliable(10))
         self.create_subscription(CameraInfo, p["camera_info_topic"], self.on_info, reliable(5))
@@ -231,18 +249,31 @@ class HomographyNode(Node):
             self.publish_invalid(msg.header)
             return
         p = np.array([[pt.x, pt.y] for pt in msg.polygon.points], dtype=float)
+        board = len(self.active.pixels) > 4        # a board: ids in z, any subset
         try:
             if self.tracker is None:
-                self.tracker = hg.HomographyTracker(self.K, self.active.pixels,
-                                                    n_r=self.active.normal,
-                                                    max_reprojection_px=self.p[
-                                                        "max_reprojection_px"],
-                                                    refine_with_known_normal=self.p[
-                                                        "refine_with_known_normal"],
-                                                    prior_min_translation=self.p[
-                                                        "prior_min_translation"])
+                kw = dict(n_r=self.active.normal,
+                          max_reprojection_px=self.p["max_reprojection_px"],
+                          refine_with_known_normal=self.p["refine_with_known_normal"],
+                          prior_min_translation=self.p["prior_min_translation"])
+                self.tracker = BoardTracker(self.K, self.active.pixels,
+                                            inlier_px=self.p["inlier_px"], **kw) if board \
+                    else hg.HomographyTracker(self.K, self.active.pixels, **kw)
             R_prior, why = self._rotation_prior() if self.tracker.n_r is None else (None, None)
-            res = self.tracker.update(p, R_prior)
+            if board:
+                ids = np.array([pt.z for pt in msg.polygon.points], dtype=float)
+                meas = self.tracker.update(p, ids, R_prior)
+                res, p, alpha, used = meas.result, meas.points[:, :2], meas.points[:, 2], meas
+            else:
+                res = self.tracker.update(p, R_prior)
+                alpha, used = res.alpha, None
+        except TooFewPoints as exc:
+            if self.too_few is None:            # one line when it starts, one when it ends
+                self.get_logger().warning(f"frame at t = {t:.3f} s: {exc}: no measurement "
+                                          f"(the controller holds) until 4 points are seen")
+            self.too_few = str(exc)
+            self.publish_invalid(msg.header)
+            return
         except hg.AmbiguousDecomposition:
             key = (self.active.name, why)
             if key not in self.prior_logged:   # one line, not one per frame
@@ -272,7 +303,12 @@ class HomographyNode(Node):
                 f"frame at t = {t:.3f} s: reference {self.active.name!r} (no normal): "
                 f"decomposition chosen by the joint-state rotation prior, "
                 f"{np.linalg.norm(rotation_error(res.R @ R_prior.T)):.2g} rad from it; {then}")
-        self.publish(msg.header, p, res)
+        if self.too_few is not None:
+            self.get_logger().info(f"frame at t = {t:.3f} s: {len(used.used)} points used "
+                                   f"again: measuring")
+            self.too_few = None
+        self.publish(msg.header, p, alpha, res)
+        self.publish_used(msg.header, used, len(p))
         self.proc_ms.append((time.perf_counter() - t0) * 1e3)
         if len(self.proc_ms) > 1000:
             del self.proc_ms[:500]
@@ -283,8 +319,25 @@ class HomographyNode(Node):
         pts.header.stamp = header.stamp
         pts.header.frame_id = self.p["camera_frame"]
         self.pub_pts.publish(pts)
+        self.publish_used(header, None, 0)
 
-    def publish(self, header, p, res):
+    def publish_used(self, header, meas, n):
+        """Which points this frame's estimate used (a BoardMeasurement, or all n of a tag)."""
+        used = list(range(n)) if meas is None else meas.used.tolist()
+        st = DiagnosticStatus(name="homography_node: points used", hardware_id="")
+        st.level = DiagnosticStatus.OK if used else DiagnosticStatus.WARN
+        st.message = f"{len(used)} points" if used else "no measurement"
+        values = [("count", str(len(used))), ("ids", " ".join(map(str, used)))]
+        if meas is not None:
+            values += [("outliers", " ".join(map(str, meas.outliers.tolist()))),
+                       ("unseen", " ".join(map(str, meas.unseen.tolist())))]
+        st.values = [KeyValue(key=k, value=v) for k, v in values]
+        out = DiagnosticArray(status=[st])
+        out.header.stamp = header.stamp
+        out.header.frame_id = self.p["camera_frame"]
+        self.pub_used.publish(out)
+
+    def publish(self, header, p, alpha, res):
         """Publish transform, points with depth ratios and normal (same stamp)."""
         q = np.zeros(4)
         mujoco.mju_mat2Quat(q, np.ascontiguousarray(res.R).ravel())
@@ -301,7 +354,7 @@ class HomographyNode(Node):
         pts.header.stamp = header.stamp
         pts.header.frame_id = self.p["camera_frame"]
         pts.polygon.points = [Point32(x=float(u), y=float(v), z=float(a))
-                              for (u, v), a in zip(p, res.alpha)]
+                              for (u, v), a in zip(p, alpha)]
         self.pub_pts.publish(pts)
         n = Vector3Stamped()
         n.header.stamp = header.stamp

@@ -32,6 +32,10 @@ PARAMETERS = {
     "name": ("", "reference name stored in the file (default: the file's stem)"),
     "frames": (30, "feature messages to average"),
     "tag_side_m": (0.116592, "side of the tag's black square [m] (for the plane normal)"),
+    "board_points_m": ([0.0], "a board (docs/scenarios.md#boards): its points' (x, y) in the "
+                       "board plane, flat, point id order [m]; every frame must show all "
+                       "of them (ids in z), the normal comes from the board pose; [0.0]: "
+                       "one tag (tag_side_m)"),
     "max_reprojection_px": (1.0, "refuse (write nothing, exit 1) when the tag pose of the "
                             "averaged corners reprojects worse than this (RMS) [px]"),
     "max_outlier_px": (2.0, "leave out a frame with a corner farther than this from the "
@@ -60,6 +64,12 @@ class TeachReference(Node):
             if not 0 < p[name] < float("inf"):
                 raise ConfigError(f"parameter {name} = {p[name]!r}: must be > 0 and finite")
         self.p = p
+        bp = [float(v) for v in p["board_points_m"]]
+        self.board = np.array(bp).reshape(-1, 2) if len(bp) > 1 else None
+        if len(bp) > 1 and (len(bp) % 2 or len(bp) < 10):
+            raise ConfigError(f"parameter board_points_m has {len(bp)} values: needs (x, y) "
+                              f"of more than 4 points")
+        self.n_points = 4 if self.board is None else len(self.board)
         self.corners, self.stamps, self.q = [], [], []
         self.K = None
         self.bad_K = None
@@ -107,10 +117,13 @@ class TeachReference(Node):
         if n == 0:
             self.seen["empty"] += 1            # feature_node's "invalid frame"
             return
-        if n != 4:
+        if n != self.n_points or (self.board is not None and sorted(
+                int(pt.z) for pt in msg.polygon.points) != list(range(n))):
             self.seen["wrong_count"][n] = self.seen["wrong_count"].get(n, 0) + 1
             return
-        c = np.array([[pt.x, pt.y] for pt in msg.polygon.points], dtype=float)
+        pts = msg.polygon.points if self.board is None else \
+            sorted(msg.polygon.points, key=lambda pt: int(pt.z))     # point id order
+        c = np.array([[pt.x, pt.y] for pt in pts], dtype=float)
         if not np.all(np.isfinite(c)):
             self.seen["non_finite"] += 1
             return
@@ -142,7 +155,15 @@ class TeachReference(Node):
         name = p["name"] or os.path.splitext(os.path.basename(p["output"]))[0]
         try:
             check_reference(ReferencePose(name, px, path=p["output"]), self.K, self.image_size)
-            normal = tag_normal(px, self.K, p["tag_side_m"], p["max_reprojection_px"])
+            if self.board is None:
+                normal = tag_normal(px, self.K, p["tag_side_m"], p["max_reprojection_px"])
+            else:
+                from clhbvs_ros.vision.board_features import board_normal
+                from clhbvs_ros.vision.tag_features import FeatureError
+                try:
+                    normal = board_normal(px, self.K, self.board, p["max_reprojection_px"])
+                except FeatureError as exc:
+                    raise ReferenceError(str(exc)) from None
             check_reference(ReferencePose(name, px, normal, path=p["output"]), self.K)
         except ReferenceError as exc:
             self.get_logger().error(f"{exc}; nothing written to {p['output']}")
@@ -194,7 +215,8 @@ class TeachReference(Node):
             why.append(f"{seen['empty']} messages without a valid tag (feature_node's log "
                        f"says why)")
         for n, k in sorted(seen["wrong_count"].items()):
-            why.append(f"{k} messages with {n} points (expected the 4 corners)")
+            why.append(f"{k} messages with {n} points (expected the {self.n_points} "
+                       f"{'corners' if self.board is None else 'board points, all seen'})")
         if seen["non_finite"]:
             why.append(f"{seen['non_finite']} with non-finite corners")
         return "; ".join(why)

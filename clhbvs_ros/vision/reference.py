@@ -141,6 +141,9 @@ def check_reference(ref, K=None, image_size=None):
     """
     where = ref.path or ref.name
     px = ref.pixels
+    if px.shape[0] > 4:         # a board's points (docs/scenarios.md#boards)
+        _check_board_reference(ref, where, K, image_size)
+        return
     if px.shape != (4, 2):
         raise ReferenceError(f"{where}: field 'reference.pixels' must hold the 4 corners "
                              f"Q1..Q4 (8 numbers), got {px.shape[0]} points")
@@ -168,3 +171,22 @@ def check_reference(ref, K=None, image_size=None):
             raise ReferenceError(f"{where}: field 'reference.normal' = {n.tolist()} points "
                                  f"towards the camera (the plane's normal must point away "
                                  f"from it: mirrored?)")
+
+
+def _check_board_reference(ref, where, K, image_size):
+    """check_reference of a board's N > 4 points: inside the image, not on one line."""
+    px = ref.pixels
+    if not np.all(np.isfinite(px)) or np.any(px < 0) or (
+            image_size is not None and (np.any(px[:, 0] > image_size[0] - 1)
+                                        or np.any(px[:, 1] > image_size[1] - 1))):
+        raise ReferenceError(f"{where}: field 'reference.pixels' has a point outside the "
+                             f"image: {np.round(px, 1).ravel().tolist()}")
+    sv = np.linalg.svd(px - px.mean(axis=0), compute_uv=False)
+    if not sv[1] > 1e-3 * max(sv[0], 1e-12):
+        raise ReferenceError(f"{where}: field 'reference.pixels': the {len(px)} points lie on "
+                             f"one line")
+    if ref.normal is not None and K is not None:
+        rays = np.linalg.solve(np.asarray(K, float), np.vstack([px.T, np.ones(len(px))]))
+        if not np.all(ref.normal @ rays > 0):
+            raise ReferenceError(f"{where}: field 'reference.normal' = {ref.normal.tolist()} "
+                                 f"points towards the camera (mirrored?)")
