@@ -579,7 +579,7 @@ class SimBridge(Node):
         return info
 
     def _occlusions(self, p):
-        """The scenario's occlusions and the parameter's (core.board.Occlusion list)."""
+        """Return the scenario's occlusions and the parameter's (core.board.Occlusion)."""
         from clhbvs_ros.core.board import BoardError, parse_occlusion
         from .scene import tag_geoms
         sc = self.scenario

@@ -159,7 +159,7 @@ BOARD_MARGIN_SIDES = 0.5
 
 
 def _add_board(spec, scenario, desk_rgba):
-    """A board's tags (geoms ``apriltag_<id>``, each its own texture) on a white plate.
+    """Add a board's tags (geoms ``apriltag_<id>``, own textures) on a white plate.
 
     Each tag is the single tag's textured box (black square plus white margin) at its centre
     in the board plane; the plate (white) and the support lie behind, so that a hidden tag

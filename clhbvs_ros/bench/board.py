@@ -8,9 +8,10 @@ Usage (environment of .venv/env.sh): ``python -m clhbvs_ros.bench.board [--frame
    the truth, the paper's tag (4 corners, config/reference_pose_<k>.yaml, the report's own
    frames and function) and the board of config/scenarios/board.yaml (16 corners,
    references taught from a rendered frame at each pose, normal from the board pose; the
-   same draws, kept when all 16 corners are 5 px inside the image), both with the reference normal held fixed (homography_node's default).
-2. Exact projections plus 0.3 px Gaussian noise (seeded), the same frames: R_tilde and
-   alpha errors per frame with 4 and with 16 points.
+   same draws, kept when all 16 corners are 5 px inside the image), both with the
+   reference normal held fixed (homography_node's default).
+2. Exact projections plus 0.3 px Gaussian noise (seeded), poses near the references:
+   R_tilde and alpha errors per frame with 4 and with 16 points.
 3. The offline simulator, 0.3 px noise, 30 Hz, ``--sim-s`` seconds to pose 1: |z - z_hat|
    at the end with Q measured alone (the tag) and Q through the board's homography.
 """

@@ -208,7 +208,7 @@ def parse_occlusion(text, tag_ids, q_tag):
 
 
 def parse_occlusions(raw, tag_ids, q_tag):
-    """A scenario's ``occlusions`` list (``[{tag, start_s, duration_s}]`` or strings)."""
+    """Parse a scenario's ``occlusions`` list (``[{tag, start_s, duration_s}]``, strings)."""
     if raw is None:
         return []
     if not isinstance(raw, list):

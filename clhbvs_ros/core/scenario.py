@@ -241,7 +241,7 @@ def _board_call(fn, *args):
 
 
 def _board(s):
-    """The scenario's tag.board (:class:`~clhbvs_ros.core.board.Board`) or None."""
+    """Return the scenario's tag.board (:class:`~clhbvs_ros.core.board.Board`) or None."""
     raw = s.get("tag", {}).get("board") if isinstance(s.get("tag"), dict) else None
     if raw is None:
         return None

@@ -11,8 +11,8 @@ one that agrees with the rest of the board). Pixel convention and undistortion a
 
 import numpy as np
 
-from clhbvs_ros.vision.tag_features import (check_distortion, check_intrinsics, FeatureError,
-                                            MIN_IMAGE_SIDE_PX, undistort_corners)
+from clhbvs_ros.vision.tag_features import (check_detection_input, check_intrinsics,
+                                            FeatureError, undistort_corners)
 
 
 class BoardFeatureExtractor:
@@ -39,11 +39,7 @@ class BoardFeatureExtractor:
         Raises FeatureError when no tag of the board is usable (the message says why).
         """
         h, w = gray.shape[:2]
-        if h < MIN_IMAGE_SIDE_PX or w < MIN_IMAGE_SIDE_PX:
-            raise FeatureError(f"image {w}x{h} is too small for tag detection (needs >= "
-                               f"{MIN_IMAGE_SIDE_PX} px each side)")
-        if D is not None:
-            D = check_distortion(D)
+        D = check_detection_input(gray, D)
         self.counts["full"] += 1
         found = self.detector.detect(gray)
         m = self.border_margin_px
@@ -73,7 +69,7 @@ class BoardFeatureExtractor:
 
 
 def board_normal(pixels, K, points_board, max_reprojection_px=None):
-    """Unit normal of the board plane in the camera frame (away from it), from its pixels.
+    """Return the board plane's unit normal in the camera frame (away from it).
 
     ``pixels`` (N, 2) of the board points ``points_board`` (N, 2) [m] (board plane, z = 0):
     IPPE for a plane, refined by Levenberg-Marquardt on all points. With

@@ -137,12 +137,7 @@ class TagFeatureExtractor:
         undistorted to the ideal pinhole image of K. Raises FeatureError with the reason.
         """
         h, w = gray.shape[:2]
-        if h < MIN_IMAGE_SIDE_PX or w < MIN_IMAGE_SIDE_PX:
-            # the AprilTag library crashes (SIGSEGV) on images 4 px high or less
-            raise FeatureError(f"image {w}x{h} is too small for tag detection (needs >= "
-                               f"{MIN_IMAGE_SIDE_PX} px each side)")
-        if D is not None:
-            D = check_distortion(D)
+        D = check_detection_input(gray, D)
         box = self.window_for(gray.shape)
         self.last_corners = None            # set again when this frame's tag is accepted
         corners = None if box is None else self._detect_in_window(gray, box)
@@ -194,6 +189,16 @@ WINDOW_INNER_PX = 16
 
 #: Distortion vector lengths OpenCV's models take (plumb_bob 5, rational_polynomial 8, ...).
 _D_SIZES = (4, 5, 8, 12, 14)
+
+
+def check_detection_input(gray, D):
+    """Return D checked (or None); raise FeatureError for an image too small to search."""
+    h, w = gray.shape[:2]
+    if h < MIN_IMAGE_SIDE_PX or w < MIN_IMAGE_SIDE_PX:
+        # the AprilTag library crashes (SIGSEGV) on images 4 px high or less
+        raise FeatureError(f"image {w}x{h} is too small for tag detection (needs >= "
+                           f"{MIN_IMAGE_SIDE_PX} px each side)")
+    return None if D is None else check_distortion(D)
 
 
 def check_distortion(D):
