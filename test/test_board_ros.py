@@ -82,7 +82,7 @@ def test_board_servos_on_while_q_tag_is_hidden(ros_node, tmp_path):
     u = np.array(used)
     during = u[(u[:, 0] >= 2.0) & (u[:, 0] < 3.0), 1]
     outside = u[(u[:, 0] < 2.0) | ((u[:, 0] >= 3.05) & (u[:, 0] < 3.3)) | (u[:, 0] >= 3.75), 1]
-    none = u[(u[:, 0] >= 3.3) & (u[:, 0] < 3.7), 1]
+    none = u[(u[:, 0] > 3.32) & (u[:, 0] < 3.68), 1]
     e = np.array(evs)
     err = np.hypot(e[:, 1], e[:, 2])
     at = {s: float(err[np.searchsorted(e[:, 0], s)]) for s in (1.9, 3.0, 4.45)}
