@@ -139,16 +139,7 @@ class TagFeatureExtractor:
         the image is refused. Raises FeatureError with the reason.
         """
         h, w = gray.shape[:2]
-        if h < MIN_IMAGE_SIDE_PX or w < MIN_IMAGE_SIDE_PX:
-            # the AprilTag library crashes (SIGSEGV) on images 4 px high or less
-            raise FeatureError(f"image {w}x{h} is too small for tag detection (needs >= "
-                               f"{MIN_IMAGE_SIDE_PX} px each side)")
-        if info_size is not None and tuple(int(v) for v in info_size) != (w, h):
-            raise FeatureError(f"CameraInfo width x height = {int(info_size[0])}x"
-                               f"{int(info_size[1])} differs from the image's {w}x{h}: its K "
-                               f"is for another resolution, frame not used")
-        if D is not None:
-            D = check_distortion(D)
+        D = check_detection_input(gray, D, info_size)
         box = self.window_for(gray.shape)
         self.last_corners = None            # set again when this frame's tag is accepted
         corners = None if box is None else self._detect_in_window(gray, box)
@@ -200,6 +191,24 @@ WINDOW_INNER_PX = 16
 
 #: Distortion vector lengths OpenCV's models take (plumb_bob 5, rational_polynomial 8, ...).
 _D_SIZES = (4, 5, 8, 12, 14)
+
+
+def check_detection_input(gray, D, info_size=None):
+    """Return D checked (or None); raise FeatureError for an image too small to search.
+
+    ``info_size`` = (width, height) of the CameraInfo that came with the image: K is for
+    that resolution, so an image of another size is refused.
+    """
+    h, w = gray.shape[:2]
+    if h < MIN_IMAGE_SIDE_PX or w < MIN_IMAGE_SIDE_PX:
+        # the AprilTag library crashes (SIGSEGV) on images 4 px high or less
+        raise FeatureError(f"image {w}x{h} is too small for tag detection (needs >= "
+                           f"{MIN_IMAGE_SIDE_PX} px each side)")
+    if info_size is not None and tuple(int(v) for v in info_size) != (w, h):
+        raise FeatureError(f"CameraInfo width x height = {int(info_size[0])}x"
+                           f"{int(info_size[1])} differs from the image's {w}x{h}: its K "
+                           f"is for another resolution, frame not used")
+    return None if D is None else check_distortion(D)
 
 
 def check_distortion(D):
