@@ -66,8 +66,3 @@ class CramerRaoBound:
         if not np.all(np.isfinite(C)):
             return float("inf")
         return float(np.sqrt(g @ C @ g))
-
-    def position_rms(self):
-        """Bound on sqrt(E ||b_x_hat - b_x||^2) = sqrt(trace F^-1) [m]."""
-        C = self.covariance()
-        return float(np.sqrt(np.trace(C))) if np.all(np.isfinite(C)) else float("inf")

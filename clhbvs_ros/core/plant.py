@@ -77,11 +77,6 @@ class GazFriction:
         return self.phi1 / (1.0 + np.exp(-self.phi2 * (np.asarray(dq) + self.phi3))) \
             - self._offset
 
-    def slope_at_rest(self):
-        """Return d tau_f / d dq at dq = 0 [N m s/rad] (the viscous damping at low speed)."""
-        s = 1.0 / (1.0 + np.exp(-self.phi2 * self.phi3))
-        return self.phi1 * self.phi2 * s * (1.0 - s)
-
 
 @dataclass(frozen=True)
 class Plant:
