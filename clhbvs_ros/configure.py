@@ -29,10 +29,9 @@ import sys
 import yaml
 
 #: node -> the package's parameter file its other parameters come from (None: defaults)
-TEMPLATES = {"controller_node": "controller.yaml", "feature_node": "features.yaml",
-             "homography_node": "homography.yaml", "sim_bridge": "sim_bridge.yaml",
-             "teach_reference": None}
-NODES = tuple(TEMPLATES)
+#: the executables configure writes a parameter file for, each named <executable>.yaml
+#: (the package's config/<executable>.yaml is its template; teach_reference has none)
+NODES = ("controller_node", "feature_node", "homography_node", "sim_bridge", "teach_reference")
 
 
 class ConfigureError(ValueError):
@@ -43,9 +42,9 @@ def _template(node):
     """Return the parameters of the package's config/<node>.yaml ({} for teach_reference)."""
     from clhbvs_ros.core.yaml_io import read_yaml
     from clhbvs_ros.lib.paths import config_path
-    if TEMPLATES[node] is None:
+    if node == "teach_reference":
         return {}
-    path = config_path(TEMPLATES[node])
+    path = config_path(f"{node}.yaml")
     return dict(read_yaml(path, "parameter", ConfigureError)[node]["ros__parameters"])
 
 

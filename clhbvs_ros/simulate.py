@@ -76,11 +76,13 @@ def build_parser():
                     help="plant of the scenario's plant: section: ideal (the paper's, "
                     "default) or realistic (rotor inertia, Gaz 2019 friction, encoder noise, "
                     "60 +- 10 ms camera latency), or another the scenario defines")
-    ap.add_argument("--latency-compensation", default="off", choices=("on", "off"),
+    ap.add_argument("--latency-compensation", default="plant", choices=("plant", "on", "off"),
                     help="propagate each measurement from its capture to now with the "
-                    "robot's kinematics (default off: the paper's law)")
-    ap.add_argument("--friction-compensation", default="off", choices=("on", "off"),
-                    help="add the Gaz 2019 friction model to the command (default off)")
+                    "robot's kinematics (default plant: on where the plant's camera has "
+                    "latency, off for ideal, the paper's law)")
+    ap.add_argument("--friction-compensation", default="plant", choices=("plant", "on", "off"),
+                    help="add the Gaz 2019 friction model to the command (default plant: on "
+                    "where the plant has friction)")
     ap.add_argument("--learning-law", default="paper",
                     help="paper (eq. 30, default) or ie_hold: once IE is reached the estimate "
                     "drops the gradient term and keeps learning from every image "
@@ -131,6 +133,14 @@ def _check_output(option, path, plot=False):
         raise ValueError(f"{option}: {exc}") from None
 
 
+def compensations(args, plant):
+    """``latency_compensation`` / ``friction_compensation`` of the run: on, off, or what the
+    plant calls for (:meth:`clhbvs_ros.core.plant.Plant.compensations`)."""
+    implied = plant.compensations()
+    return {key: implied[key] if getattr(args, key) == "plant" else getattr(args, key) == "on"
+            for key in ("latency_compensation", "friction_compensation")}
+
+
 def main(argv=None):
     """Entry point; returns the process exit code."""
     args = build_parser().parse_args(argv)
@@ -177,8 +187,7 @@ def main(argv=None):
                                 seed=seed, torque_limits=args.torque_limits,
                                 vision_delay_s=delay, switch_ramp_s=ramp,
                                 baseline_lambda=lam, depth_scale=depth_scale, plant=plant,
-                                latency_compensation=args.latency_compensation == "on",
-                                friction_compensation=args.friction_compensation == "on",
+                                **compensations(args, plant),
                                 learning_law=LearningLaw(
                                     args.learning_law, w, not args.frozen_memory,
                                     not args.no_adaptive_correction))

@@ -126,8 +126,9 @@ try:
 except ScenarioError as exc:
     sys.exit(f'demo_sim: error: {exc}')
 print(s.name, s.switch_period_s * len(s.sequence),
-      p.camera_latency_s + p.camera_latency_jitter_s)" "$SCENARIO" "$PLANT") || exit 2
-read -r NAME SCHEDULE_S PLANT_LATENCY_S <<<"$info"
+      p.camera_latency_s + p.camera_latency_jitter_s,
+      str(p.compensations()['friction_compensation']).lower())" "$SCENARIO" "$PLANT") || exit 2
+read -r NAME SCHEDULE_S PLANT_LATENCY_S PLANT_FRICTION_COMP <<<"$info"
 DURATION="${DURATION:-$SCHEDULE_S}"
 if [[ -z "$OUT" ]]; then
   if [[ $TEACH == 1 || $ROBOT == fr3 ]]; then OUT="$ROOT/results/${NAME}_$CONTROLLER"; else OUT="$ROOT/results/demo_$CONTROLLER"; fi
@@ -164,9 +165,11 @@ except ConfigureError as exc:
 fi
 # -- run-mode settings on top of the parameter files ---------------------------------------
 KAPPA=(); [[ $CONTROLLER == ad ]] && KAPPA=(-p kappa:=0.0)
-# the realistic plant has the Gaz 2019 friction: the controller compensates it with that
-# model (friction_compensation, docs/design.md), as it would on a real Panda/FR3
-FRICTION=(); [[ $PLANT == realistic ]] && FRICTION=(-p friction_compensation:=true)
+# a plant with friction (the realistic one: Gaz 2019): the controller compensates it with
+# that model (friction_compensation, docs/design.md), as it would on a real Panda/FR3 -
+# what the plant calls for, core.plant.Plant.compensations (latency compensation stays on:
+# through ROS every frame arrives after its capture)
+FRICTION=(); [[ $PLANT_FRICTION_COMP == true ]] && FRICTION=(-p friction_compensation:=true)
 DELAY=0.01; [[ $MODE == realtime ]] && DELAY=0.0
 # lockstep: the joint-state stream pauses while the bridge waits (renders, the controller's
 # vision wait) - not a silent robot; the bridge itself waits up to 10 s for a command

@@ -26,9 +26,7 @@ import mujoco
 import numpy as np
 
 import rclpy
-from rclpy.callback_groups import CallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import ReliabilityPolicy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -38,10 +36,11 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
-from clhbvs_ros.nodes.cdr import CdrError, clock, JointStateSerializer, parse_float64_multiarray
+from clhbvs_ros.lib.cdr import CdrError, clock, JointStateSerializer, parse_float64_multiarray
 from clhbvs_ros.core.board import hidden_tags
 from clhbvs_ros.lib.paths import config_path
 from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run
+from clhbvs_ros.nodes.rclpy_private import SubscriptionWaiter
 
 COMMAND_TOPIC = "/effort_controller/commands"
 COMMAND_TYPE = "std_msgs/msg/Float64MultiArray"
@@ -144,49 +143,6 @@ class ParameterError(ConfigError):
     """A parameter value the bridge cannot use (one line, exit code 2)."""
 
 
-class _WaitedElsewhere(CallbackGroup):
-    """Callback group of an entity the executor must leave alone (it never executes it)."""
-
-    def can_execute(self, entity):
-        return False
-
-    def beginning_execution(self, entity):
-        return False
-
-    def ending_execution(self, entity):
-        pass
-
-
-class CommandTaker:
-    """The command subscription, waited on and taken by the physics loop itself.
-
-    The executor would rebuild its wait set of every entity of the node (services,
-    timers, event handlers) for each 1 kHz command and hand it over to the physics
-    thread (measured: ~0.2-0.35 CPU s per sim s, and a thread switch in each lockstep
-    round trip); here a wait set of the one subscription is waited on in the physics
-    loop. rclpy's own primitives (rclpy 7.1, the executors' WaitSet and take_message).
-    """
-
-    def __init__(self, node, sub):
-        self.sub = sub
-        sub.callback_group = _WaitedElsewhere()       # not in the executor's wait set
-        self._ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
-
-    def take(self, timeout_s=0.0):
-        """Return (serialized bytes, message info) of the next command, or None.
-
-        Waits up to ``timeout_s`` [s] for one (0: only what has come).
-        """
-        with self.sub.handle:
-            got = self.sub.handle.take_message(self.sub.msg_type, True)
-            if got is not None or timeout_s <= 0.0:
-                return got
-            self._ws.clear_entities()
-            self._ws.add_subscription(self.sub.handle)
-            self._ws.wait(int(timeout_s * 1e9))
-            return self.sub.handle.take_message(self.sub.msg_type, True)
-
-
 class SimBridge(Node):
     """The bridge node; :meth:`run` is the physics loop (call it from the main thread)."""
 
@@ -272,12 +228,12 @@ class SimBridge(Node):
         # messages). Wrong types and incompatible QoS are found by the graph check instead
         # (_check_command_publishers, every 0.1 s).
         events = SubscriptionEventCallbacks(use_default_callbacks=False)
-        # raw: commands and joint states go as CDR bytes (clhbvs_ros.nodes.cdr), no message
+        # raw: commands and joint states go as CDR bytes (clhbvs_ros.lib.cdr), no message
         # objects on the 1 kHz path
         sub = self.create_subscription(Float64MultiArray, p["commands_topic"], self._on_command,
                                        reliable(10), event_callbacks=events, raw=True)
         self.cmd_topic = sub.topic_name            # resolved (namespace, remapping)
-        self.commands = CommandTaker(self, sub)    # taken by the physics loop (run)
+        self.commands = SubscriptionWaiter(self, sub)    # taken by the physics loop (run)
         self.create_service(Trigger, "/sim/reset", self._on_reset)
         if self.franka:
             # stand-ins for controller_manager_msgs/srv/SwitchController (not on PyPI), the
@@ -764,7 +720,7 @@ class SimBridge(Node):
         # each frame goes out as serialized bytes built from the pixels (one copy; rclpy's
         # message object costs 8.6 ms per 640x480 rgb8 frame), its CameraInfo as a
         # serialized template with the stamp written in
-        from clhbvs_ros.nodes.image_cdr import ImageSerializer
+        from clhbvs_ros.lib.cdr import ImageSerializer
         from .physics import grey
         image_cdr = ImageSerializer(self.p["camera_frame"], H, W, self.p["image_encoding"],
                                     W * (1 if mono else 3))

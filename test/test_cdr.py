@@ -6,7 +6,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from clhbvs_ros.nodes.cdr import (CdrError, decode_names, float64_multiarray, is_little_endian,
+from clhbvs_ros.lib.cdr import (CdrError, decode_names, float64_multiarray, is_little_endian,
                                   parse_joint_state, parse_stamp)
 
 
@@ -63,7 +63,7 @@ def test_bad_buffers_raise_a_clear_error():
 
 def test_joint_state_serializer_and_clock_deserialize_with_rclpy():
     from rosgraph_msgs.msg import Clock
-    from clhbvs_ros.nodes.cdr import clock, JointStateSerializer
+    from clhbvs_ros.lib.cdr import clock, JointStateSerializer
     rng = np.random.default_rng(5)
     for frame_id, names in (("", [f"panda_joint{i}" for i in range(1, 8)]),
                             ("base_link", ["a", "bb", "ccc"]), ("x", [])):
@@ -81,7 +81,7 @@ def test_joint_state_serializer_and_clock_deserialize_with_rclpy():
 
 def test_parse_float64_multiarray_matches_rclpy():
     from std_msgs.msg import MultiArrayDimension
-    from clhbvs_ros.nodes.cdr import parse_float64_multiarray
+    from clhbvs_ros.lib.cdr import parse_float64_multiarray
     for dims, n in (([], 7), ([("joints", 7, 7)], 7), ([("a", 2, 6), ("bcd", 3, 3)], 6),
                     ([], 0)):
         m = Float64MultiArray()
@@ -97,7 +97,7 @@ def test_parse_float64_multiarray_matches_rclpy():
 
 def test_joint_state_reader_equals_parse_joint_state_on_a_changing_stream():
     """The fast path (layout of the last message) gives what the full parse gives."""
-    from clhbvs_ros.nodes.cdr import JointStateReader
+    from clhbvs_ros.lib.cdr import JointStateReader
     rng = np.random.default_rng(11)
     reader = JointStateReader()
     layouts = [(7, "", 7, 7, 7), (7, "", 7, 7, 0), (9, "base", 9, 9, 9), (3, "", 5, 2, 1),
@@ -131,7 +131,7 @@ def test_diagnostics_serializers_deserialize_with_rclpy():
     bytes uninitialised; ours are zeros.)
     """
     from geometry_msgs.msg import PointStamped, Vector3Stamped
-    from clhbvs_ros.nodes.cdr import JointStateSerializer, Vector3Serializer
+    from clhbvs_ros.lib.cdr import JointStateSerializer, Vector3Serializer
     rng = np.random.default_rng(3)
     for frame_id in ("", "a", "panda_link0", "fr3_link0_x"):
         ser = Vector3Serializer(frame_id)

@@ -28,9 +28,9 @@ def test_paper_scenario_gives_the_package_config(tmp_path):
     (so demo_sim.sh without --scenario runs exactly what it ran from those files)."""
     r = _configure(PAPER_SCENARIO, "--references", CONFIG, "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
-    for node, shipped in (("controller_node", "controller.yaml"),
-                          ("feature_node", "features.yaml"),
-                          ("homography_node", "homography.yaml"),
+    for node, shipped in (("controller_node", "controller_node.yaml"),
+                          ("feature_node", "feature_node.yaml"),
+                          ("homography_node", "homography_node.yaml"),
                           ("sim_bridge", "sim_bridge.yaml")):
         got = _params(tmp_path / f"{node}.yaml", node)
         want = _params(os.path.join(CONFIG, shipped), node)

@@ -1,6 +1,6 @@
 """controller_node arming through ROS: ~/arm, ~/disarm, ~/state and the ramps, SIGTERM.
 
-A lone controller_node (config/controller.yaml with auto_arm false) against the test's
+A lone controller_node (config/controller_node.yaml with auto_arm false) against the test's
 fake robot; the torque limits and the rate limit per unit of robot time are asserted over
 every command it published.
 """
@@ -38,7 +38,7 @@ def test_arm_disarm_and_sigterm_ramp_through_ros(ros_node, tmp_path):
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
     from std_srvs.srv import Trigger
-    ctl = Proc("controller_node", "--params-file", os.path.join(CONFIG, "controller.yaml"),
+    ctl = Proc("controller_node", "--params-file", os.path.join(CONFIG, "controller_node.yaml"),
                "-p", "auto_arm:=false", "-p", "K_p:=[0.05, 0.05, 60.0]",
                "-p", "torque_scale:=0.5", log_path=tmp_path / "c.log")
     states = []

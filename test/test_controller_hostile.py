@@ -17,7 +17,7 @@ from test_controller_node import CONFIG, FakeRobot, K_D, limits_hold, NAMES, Q0
 
 
 def _controller(tmp_path, *args, name="c.log"):
-    return Proc("controller_node", "--params-file", os.path.join(CONFIG, "controller.yaml"),
+    return Proc("controller_node", "--params-file", os.path.join(CONFIG, "controller_node.yaml"),
                 *args, log_path=tmp_path / name)
 
 

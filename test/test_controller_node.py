@@ -22,11 +22,11 @@ def _pipeline(tmp_path, bridge_args=(), controller_args=()):
     return [Proc("sim_bridge", "--params-file", os.path.join(CONFIG, "sim_bridge.yaml"),
                  "-p", wait, "-p", "lockstep_timeout_s:=60.0", *bridge_args,
                  log_path=tmp_path / "bridge.log"),
-            Proc("feature_node", "--params-file", os.path.join(CONFIG, "features.yaml"),
+            Proc("feature_node", "--params-file", os.path.join(CONFIG, "feature_node.yaml"),
                  log_path=tmp_path / "features.log"),
-            Proc("homography_node", "--params-file", os.path.join(CONFIG, "homography.yaml"),
+            Proc("homography_node", "--params-file", os.path.join(CONFIG, "homography_node.yaml"),
                  log_path=tmp_path / "homography.log"),
-            Proc("controller_node", "--params-file", os.path.join(CONFIG, "controller.yaml"),
+            Proc("controller_node", "--params-file", os.path.join(CONFIG, "controller_node.yaml"),
                  "-p", "vision_delay_s:=0.01", "-p", "vision_wait_timeout_s:=30.0",
                  *controller_args,
                  log_path=tmp_path / "controller.log")]
@@ -187,7 +187,7 @@ def limits_hold(cmds):
 
 
 def test_safety_holds_limits_and_bad_inputs(ros_node, tmp_path):
-    ctl = Proc("controller_node", "--params-file", os.path.join(CONFIG, "controller.yaml"),
+    ctl = Proc("controller_node", "--params-file", os.path.join(CONFIG, "controller_node.yaml"),
                "-p", "K_p:=[0.05, 0.05, 60.0]", log_path=tmp_path / "c.log")
     try:
         robot = FakeRobot(ros_node)
@@ -246,7 +246,7 @@ def test_persistence_saves_and_restores_only_a_frozen_memory(ros_node, tmp_path)
     """The saved memory is what was learned (frozen) and is used after a restart;
     an unfrozen memory is not saved (its sums would never expire)."""
     state = tmp_path / "learned.yaml"
-    args = ("--params-file", os.path.join(CONFIG, "controller.yaml"), "-p",
+    args = ("--params-file", os.path.join(CONFIG, "controller_node.yaml"), "-p",
             f"persistence_file:={state}", "-p", "T_e:=0.4", "-p", "tau_d:=0.4")
     robot = FakeRobot(ros_node)
     # 1. too short to freeze: x_hat saved, the memory not
@@ -309,7 +309,7 @@ def test_invalid_parameters_are_rejected_at_start(tmp_path):
                         ("K_p:=[1.0, 2.0]", "parameter K_p"),
                         ("reference_sequence:=['pose9']", "pose9"),
                         ("executor:=fast", "parameter executor = 'fast'")):
-        ctl = Proc("controller_node", "--params-file", os.path.join(CONFIG, "controller.yaml"),
+        ctl = Proc("controller_node", "--params-file", os.path.join(CONFIG, "controller_node.yaml"),
                    "-p", arg, log_path=tmp_path / "c.log")
         ctl.p.wait(timeout=30)
         out = ctl.output()
@@ -329,7 +329,7 @@ def test_start_with_vision_8_s_late_still_learns(ros_node, tmp_path):
         (_t(m), np.linalg.norm([m.point.x - x_true[0], m.point.y - x_true[1],
                                 m.point.z - x_true[2]]))), 100)
     ros_node.create_subscription(JointState, "/joint_states", lambda m: js.append(_t(m)), 10)
-    procs = [Proc("controller_node", "--params-file", os.path.join(CONFIG, "controller.yaml"),
+    procs = [Proc("controller_node", "--params-file", os.path.join(CONFIG, "controller_node.yaml"),
                   "-p", "switch_period_s:=1000.0", "-p", "vision_delay_s:=0.01",
                   "-p", "vision_wait_timeout_s:=1.0", log_path=tmp_path / "controller.log"),
              Proc("sim_bridge", "--params-file", os.path.join(CONFIG, "sim_bridge.yaml"),
@@ -337,10 +337,10 @@ def test_start_with_vision_8_s_late_still_learns(ros_node, tmp_path):
                   log_path=tmp_path / "bridge.log")]
     try:
         assert ros_node.spin(lambda: bool(js) and js[-1] >= 8.0, 180.0), procs[1].output()
-        procs += [Proc("feature_node", "--params-file", os.path.join(CONFIG, "features.yaml"),
+        procs += [Proc("feature_node", "--params-file", os.path.join(CONFIG, "feature_node.yaml"),
                        log_path=tmp_path / "features.log"),
                   Proc("homography_node", "--params-file",
-                       os.path.join(CONFIG, "homography.yaml"),
+                       os.path.join(CONFIG, "homography_node.yaml"),
                        log_path=tmp_path / "homography.log")]
         assert procs[0].wait_for("measurements fresh: servoing", 120.0), procs[0].output()
         assert ros_node.spin(lambda: bool(xs) and xs[-1][1] < 1e-3, 240.0), \

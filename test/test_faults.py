@@ -77,7 +77,7 @@ def test_controller_restart_and_bridge_reset_are_survived(ros_node, tmp_path):
                                                                m.point.z])), 100)
     procs = _pipeline(tmp_path, (), ("-p", "switch_period_s:=1000.0",
                                      "-p", f"persistence_file:={state}"))
-    args = ["--params-file", os.path.join(CONFIG, "controller.yaml"), "-p",
+    args = ["--params-file", os.path.join(CONFIG, "controller_node.yaml"), "-p",
             "vision_delay_s:=0.01", "-p", "switch_period_s:=1000.0", "-p",
             f"persistence_file:={state}"]
     x_true = np.array([0.5328, -0.1074, 0.0433])

@@ -1,12 +1,12 @@
-"""The camera path's direct CDR (nodes.image_cdr) against rclpy, and the bridge's grey."""
+"""The camera path's direct CDR (lib.cdr) against rclpy, and the bridge's grey."""
 
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Image
 
-from clhbvs_ros.nodes.cdr import CdrError
-from clhbvs_ros.nodes.image_cdr import ImageSerializer, parse_image
+from clhbvs_ros.lib.cdr import CdrError
+from clhbvs_ros.lib.cdr import ImageSerializer, parse_image
 
 
 def _image(frame_id, h, w, encoding, ch, stamp=(7, 123456789)):

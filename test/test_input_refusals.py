@@ -165,7 +165,7 @@ def test_persistence_file_is_checked_at_start(tmp_path):
     state.write_text("x_hat: [0.5, 0.0, 0.0]\nmemory: {Psi_e: [[1, 0, 0], [0, 1, 0], "
                      "[0, 0, 1]], Phi_y: [0, 0, 0], frozen: true, rho: 1.0e-12, tau_d: 5.0, "
                      "T_e: 5.0}\n")
-    cfg = ("--params-file", os.path.join(CONFIG, "controller.yaml"))
+    cfg = ("--params-file", os.path.join(CONFIG, "controller_node.yaml"))
     procs = [(Proc("controller_node", *cfg, "-p", "persistence_file:=/proc/no/learned.yaml",
                    log_path=tmp_path / "c0.log"), "persistence_file = '/proc/no/learned.yaml'"),
              (Proc("controller_node", *cfg, "-p", f"persistence_file:={state}",
@@ -197,7 +197,7 @@ UNKNOWN = [
     ("recorder", ("-p", "topic:=[/a]"), "(closest: topics"),
     ("sim_bridge", ("--params-file", os.path.join(CONFIG, "sim_bridge.yaml"), "-p",
                     "no_such_param:=1"), "sim_bridge has no such parameter"),
-    ("controller_node", ("--params-file", os.path.join(CONFIG, "controller.yaml"),
+    ("controller_node", ("--params-file", os.path.join(CONFIG, "controller_node.yaml"),
                          "--params-file", "SECOND"), "kappa = 'abc' in "),
 ]
 

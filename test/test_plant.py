@@ -247,3 +247,20 @@ def test_bridge_physics_uses_the_same_plant():
     q, _, _ = ideal.joint_state()
     np.testing.assert_array_equal(q, ideal.data.qpos)          # the paper's plant: exact
     assert not np.any(ideal.data.qfrc_applied)
+
+
+def test_the_plant_says_which_compensations_it_calls_for_and_simulate_uses_them():
+    """One definition of what a plant implies: the offline CLI's defaults follow it."""
+    from clhbvs_ros.core.plant import BUILTIN
+    from clhbvs_ros.simulate import build_parser, compensations
+    ideal, realistic = BUILTIN["ideal"], BUILTIN["realistic"]
+    assert ideal.compensations() == {"latency_compensation": False,
+                                     "friction_compensation": False}
+    assert realistic.compensations() == {"latency_compensation": True,
+                                         "friction_compensation": True}
+    args = build_parser().parse_args(["--metrics", "m.json"])
+    assert compensations(args, realistic) == realistic.compensations()
+    assert compensations(args, ideal) == ideal.compensations()        # the paper's law
+    args = build_parser().parse_args(["--metrics", "m.json", "--latency-compensation", "off"])
+    assert compensations(args, realistic) == {"latency_compensation": False,
+                                              "friction_compensation": True}

@@ -50,7 +50,7 @@ def _angle(R):
 def test_rotation_prior_from_serialized_joint_states():
     """c_R_cr from the raw bytes (names in any order, extra joints) equals the truth; a
     missing joint, no message or no joint_positions give a reason, not an exception."""
-    from clhbvs_ros.nodes.cdr import JointStateSerializer
+    from clhbvs_ros.lib.cdr import JointStateSerializer
     from clhbvs_ros.vision.rotation_prior import RotationPrior
     sc, robot, mount = _scene()
     names = [f"panda_joint{i}" for i in range(1, 8)]
@@ -268,9 +268,9 @@ def test_rendered_pipeline_with_a_reference_without_normal(ros_node, tmp_path):
                 for s in hg.visible_solutions(hg.decompose(H), x_r, x))
     procs = [Proc("sim_bridge", "-p", "mode:=lockstep", "-p", "initial_pose:=pose1",
                   log_path=tmp_path / "bridge.log"),
-             Proc("feature_node", "--params-file", config_path("features.yaml"),
+             Proc("feature_node", "--params-file", config_path("feature_node.yaml"),
                   log_path=tmp_path / "features.log"),
-             Proc("homography_node", "--params-file", config_path("homography.yaml"), "-p",
+             Proc("homography_node", "--params-file", config_path("homography_node.yaml"), "-p",
                   f"reference_files:=[{ref_file}]", "-p", "reference:=pose2",
                   log_path=tmp_path / "homography.log")]
     try:

@@ -38,9 +38,9 @@ def test_vision_pipeline_matches_ground_truth_over_a_trajectory(ros_node, tmp_pa
     z_r1 = (c_R_b_ref @ sc.corners_world[0] + c_t_b_ref)[2]
     procs = [Proc("sim_bridge", "-p", "mode:=lockstep", "-p", "initial_pose:=pose1",
                   log_path=tmp_path / "bridge.log"),
-             Proc("feature_node", "--params-file", os.path.join(CONFIG, "features.yaml"),
+             Proc("feature_node", "--params-file", os.path.join(CONFIG, "feature_node.yaml"),
                   log_path=tmp_path / "features.log"),
-             Proc("homography_node", "--params-file", os.path.join(CONFIG, "homography.yaml"),
+             Proc("homography_node", "--params-file", os.path.join(CONFIG, "homography_node.yaml"),
                   log_path=tmp_path / "homography.log")]
     try:
         got = {"tf": {}, "pts": {}, "pose": {}, "corners": {}}
@@ -206,7 +206,7 @@ def test_homography_node_degenerate_frames_and_switch(ros_node, tmp_path):
     from clhbvs_ros.nodes.common import ns_stamp
     from clhbvs_ros.vision.reference import load_reference
     ref1 = load_reference(os.path.join(CONFIG, "reference_pose_1.yaml"))
-    node = Proc("homography_node", "--params-file", os.path.join(CONFIG, "homography.yaml"),
+    node = Proc("homography_node", "--params-file", os.path.join(CONFIG, "homography_node.yaml"),
                 "-p", "max_reprojection_px:=1.0", log_path=tmp_path / "h.log")
     try:
         out = []

@@ -27,7 +27,7 @@ average before and after is printed with the table.
 
 ``--recorder-costs`` prints where a recorder's time goes at the demo's rates instead: the
 per-message cost [us] of what it may do with a message (decode + re-encode through the
-rosbags typestore, the canonical-length walk of :mod:`clhbvs_ros.lib.cdr_layout`, rosbags'
+rosbags typestore, the canonical-length walk of :mod:`clhbvs_ros.lib.cdr`, rosbags'
 ``Writer.write``, the recorder's batch write) on demo-like messages, and the CPU of a
 subscriber process that does nothing with the messages of three 1 kHz topics (/clock,
 /joint_states, /effort_controller/commands, another process publishing) under rclpy's
@@ -157,6 +157,7 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+from clhbvs_ros.nodes.rclpy_private import take_all_raw
 kind, seconds = sys.argv[1], float(sys.argv[2])
 q = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE,
                history=HistoryPolicy.KEEP_LAST)
@@ -178,8 +179,7 @@ while time.monotonic() - t0 < seconds:
     if kind == 'take':
         time.sleep(0.02)
         for s in subs:
-            while s.handle.take_message(s.msg_type, True) is not None:
-                got[0] += 1
+            got[0] += len(take_all_raw(s))
     elif kind == 'events_cpp':
         ex.spin_until_future_complete(never, timeout_sec=0.1)
     else:
@@ -218,7 +218,7 @@ def recorder_costs(seconds=8.0, log=print):
     import numpy as np
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import get_typestore, Stores
-    from clhbvs_ros.lib.cdr_layout import canonical_length
+    from clhbvs_ros.lib.cdr import canonical_length
     from clhbvs_ros.nodes.recorder import _write_mcap
     ts = get_typestore(Stores.ROS2_JAZZY)
     Time = ts.types["builtin_interfaces/msg/Time"]

@@ -240,7 +240,7 @@ def section_ros(rep, smoke):
     from .ros import _ECHO, _ECHO_EVENTS, _LIB, _config, round_trip
     seconds = 2.0 if smoke else 60.0
     ctl = [os.path.join(_LIB, "controller_node"), "--ros-args", "--params-file",
-           _config("controller.yaml"), "-p", "switch_period_s:=0.0"]
+           _config("controller_node.yaml"), "-p", "switch_period_s:=0.0"]
     lat, missed, ticks = round_trip(ctl, seconds)
     peer, peer_missed, _ = round_trip([sys.executable, "-c", _ECHO], seconds)
     ev, ev_missed, _ = round_trip([sys.executable, "-c", _ECHO_EVENTS], seconds)

@@ -155,7 +155,7 @@ def round_trip(cmd, seconds, measure_ticks=False):
 def node_tick(n=5000):
     """controller_node's joint-state callback in this process, no transport: times [us].
 
-    The node of config/controller.yaml (latency compensation on) gets serialized joint
+    The node of config/controller_node.yaml (latency compensation on) gets serialized joint
     states 1 ms apart and, every 33rd, a fresh CameraInfo and measurement (it servos); each
     on_joint_state call is timed (parse, runtime tick, law, limits, publish of the
     serialized command, the diagnostics of every 10th tick). Also ``(tick_us)``, the node's
@@ -209,9 +209,9 @@ def vision_latency(seconds, shm):
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
              for exe, args in (("sim_bridge", ["-p", "mode:=realtime", "-p",
                                                "initial_pose:=pose1"]),
-                               ("feature_node", ["--params-file", _config("features.yaml")]),
+                               ("feature_node", ["--params-file", _config("feature_node.yaml")]),
                                ("homography_node", ["--params-file",
-                                                    _config("homography.yaml")]))]
+                                                    _config("homography_node.yaml")]))]
     if not shm:
         os.environ.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
     rclpy.init()
@@ -255,7 +255,7 @@ def main(argv=None):
         import rclpy
         # every topic under /bench_in_process: nothing reaches a live graph on this domain
         ns = "/bench_in_process"
-        rclpy.init(args=["bench", "--ros-args", "--params-file", _config("controller.yaml"),
+        rclpy.init(args=["bench", "--ros-args", "--params-file", _config("controller_node.yaml"),
                          "-p", "switch_period_s:=0.0", "-r", f"__ns:={ns}",
                          "-p", f"commands_topic:={ns}/commands",
                          "-p", f"reference_topic:={ns}/reference",
@@ -275,7 +275,7 @@ def main(argv=None):
               f"{os.getloadavg()[0]:.1f} (2 cores)")
         return 0
     ctl = [os.path.join(_LIB, "controller_node"), "--ros-args", "--params-file",
-           _config("controller.yaml"), "-p", "switch_period_s:=0.0"]
+           _config("controller_node.yaml"), "-p", "switch_period_s:=0.0"]
     lat, missed, ticks = round_trip(ctl, args.seconds)
     peer, peer_missed, _ = round_trip([sys.executable, "-c", _ECHO], args.seconds)
     ev, ev_missed, _ = round_trip([sys.executable, "-c", _ECHO_EVENTS], args.seconds)

@@ -41,7 +41,7 @@ def main(argv=None):
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
     from clhbvs_ros.lib.paths import config_path
-    from clhbvs_ros.nodes.cdr import JointStateSerializer
+    from clhbvs_ros.lib.cdr import JointStateSerializer
     from clhbvs_ros.vision.reference import load_reference
     ref = load_reference(config_path("reference_pose_1.yaml"))
     tmp = tempfile.mkdtemp(prefix="clhbvs_prior_")

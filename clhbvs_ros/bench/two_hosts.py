@@ -141,7 +141,7 @@ def main(argv=None):
         ap.error("--peer-netns is required (or --compare DIR_A DIR_B)")
     there = ["ip", "netns", "exec", args.peer_netns]
     ctl = [os.path.join(_LIB, "controller_node"), "--ros-args", "--params-file",
-           _config("controller.yaml"), "-p", "switch_period_s:=0.0"]
+           _config("controller_node.yaml"), "-p", "switch_period_s:=0.0"]
     s = args.seconds
     lat, missed, _ = round_trip(there + ctl, s)
     print(_line(f"cross-host controller_node joint_state->command at 1 kHz ({s:g} s)",

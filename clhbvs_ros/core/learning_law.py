@@ -106,8 +106,8 @@ class InformationMemory(CompositeLearningMemory):
     """The paper's memory until T_e; after IE, a growing 1/z^2-weighted information matrix.
 
     ``add`` takes the depth row ``(g, h)`` of each image, with ``z(b_x) = g^T b_x + h``
-    (``g = c_R_b^T k_3``, ``h = k_3^T c_t_b``), to weight it. When IE is not reached at T_e
-    the memory stays frozen as in the paper.
+    (``g = c_R_b^T k_3``, ``h = k_3^T c_t_b``), to weight it. Until IE is reached the
+    window keeps sliding as in the paper's memory (the freeze rule).
     """
 
     uses_depth = True                    # add() takes each image's depth row
@@ -150,9 +150,7 @@ class InformationMemory(CompositeLearningMemory):
         return froze
 
     def _start_information(self):
-        if not self.lambda_min >= self.rho:
-            self._window.clear()
-            return                       # no IE: the paper's frozen memory
+        # the memory freezes only with IE (lambda_min >= rho, CompositeLearningMemory)
         x = np.linalg.solve(self._Psi, self._Phi_y)
         inside = {s[0] for s in self._samples}      # the samples of the frozen Psi_e
         kept = [s for s in self._window if s[0] in inside]

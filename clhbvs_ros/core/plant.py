@@ -126,6 +126,17 @@ class Plant:
                 and self.encoder_resolution == 0 and self.camera_latency_s == 0
                 and self.exposure_s == 0)
 
+    def compensations(self):
+        """The controller settings this plant calls for: one definition for every user.
+
+        Latency compensation where frames arrive late (the paper's law loses the tag from
+        about 66 ms of camera latency, docs/design.md), friction compensation where the
+        plant has friction. The offline simulator's defaults (``simulate``) and the ROS
+        demo's controller (``demo_sim.sh --plant``) take them from here.
+        """
+        return {"latency_compensation": self.camera_latency_s > 0,
+                "friction_compensation": self.friction is not None}
+
     # -- physics ---------------------------------------------------------------------
     def apply_to_model(self, mj_model):
         """Set the rotor inertia of the first 7 dofs of a MuJoCo model."""

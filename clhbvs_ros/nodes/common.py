@@ -67,20 +67,6 @@ def reliable(depth):
                       history=HistoryPolicy.KEEP_LAST)
 
 
-def unspun_node(node, suffix):
-    """Return a helper node ``<node's name>_<suffix>`` for subscriptions no executor spins.
-
-    In ``node``'s context and namespace, without rosout, parameter services or the command
-    line's remaps. DDS keeps what arrives for its subscriptions (up to their depth) with no
-    wake-up or Python callback per message; the owner takes it with
-    ``sub.handle.take_message(type, True)`` when it needs it, and destroys the helper.
-    """
-    from rclpy.node import Node
-    return Node(f"{node.get_name()}_{suffix}", namespace=node.get_namespace(),
-                context=node.context, use_global_arguments=False, enable_rosout=False,
-                start_parameter_services=False)
-
-
 def stamp_ns(stamp):
     """builtin_interfaces/Time -> integer nanoseconds."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec

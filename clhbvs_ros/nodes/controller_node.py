@@ -44,8 +44,8 @@ from clhbvs_ros.core.robot_model import CameraMount
 from clhbvs_ros.core.robot_watchdog import RobotWatchdog
 from clhbvs_ros.core.runtime import (ControllerRuntime, rotation_from_quaternion,
                                      RuntimeConfig, STOPPED)
-from clhbvs_ros.nodes.cdr import (CdrError, decode_names, float64_multiarray, is_little_endian,
-                                  JointStateReader, JointStateSerializer, Vector3Serializer)
+from clhbvs_ros.lib.cdr import (CdrError, float64_multiarray, JointSelector, JointStateReader,
+                                JointStateSerializer, Vector3Serializer)
 from clhbvs_ros.nodes import scene_views
 from clhbvs_ros.nodes.common import (ConfigError, declare, hand_eye_rotation, reliable,
                                      request_stop, ROBOT_PARAMETERS, robot_model, run,
@@ -122,7 +122,7 @@ PARAMETERS = {
                        "more than 0.05 N m: the robot has stopped (franka_hardware after a "
                        "reflex) - one zero torque, no commands until they change; 0: off [s]"),
     "auto_arm": (False, "false: start disarmed and wait for ~/arm (a real robot); true: arm "
-                 "at the first tick a measurement is due (simulation, config/controller.yaml)"),
+                 "at the first tick a measurement is due (simulation, config/controller_node.yaml)"),
     "torque_scale": (1.0, "scale of tau_max and of the law's output (without g(q)), in (0, 1] "
                      "(a first run on a real arm: 0.3)"),
     "executor": ("events", "rclpy executor: events (rclpy.experimental.EventsExecutor, "
@@ -180,7 +180,7 @@ class ControllerNode(Node):
         self._configure(p)
         n = 7
         self.names = [f"{p['joint_prefix']}joint{i}" for i in range(1, n + 1)]
-        self.index = None                         # positions of our joints in the message
+        self.joints = JointSelector(self.names)   # where our joints are in the message
         self.deferred = None                      # (t, q, dq, stamp) waiting for vision
         self.pending = {}                         # stamp -> [transform, points] halves
         self.ticks = 0
@@ -206,7 +206,7 @@ class ControllerNode(Node):
         # robot's joint states; ended as soon as the command is safe)
         self.drain_s = 1.0
         self.rt.law.scene = scene_views.ScenePublisher(self, p, reliable(10), self.warn)
-        # raw: the 1 kHz path parses the CDR bytes itself (clhbvs_ros.nodes.cdr)
+        # raw: the 1 kHz path parses the CDR bytes itself (clhbvs_ros.lib.cdr)
         self.create_subscription(JointState, p["joint_states_topic"], self.on_joint_state,
                                  reliable(20), raw=True)
         self.create_subscription(TransformStamped, p["transform_topic"], self.on_transform,
@@ -215,9 +215,7 @@ class ControllerNode(Node):
                                  reliable(10))
         self.create_subscription(CameraInfo, p["camera_info_topic"], self.on_info,
                                  reliable(10))
-        self._names_blob = None                   # name bytes of the last joint state
         self._reader = JointStateReader()
-        self._take = None                         # self.index as a slice or an index array
         # diagnostics, serialized here (cdr.py): the same bytes as rclpy's, a tenth the time
         self._ser_vec = Vector3Serializer("")
         self._ser_x = Vector3Serializer(p["base_frame"])
@@ -565,37 +563,18 @@ class ControllerNode(Node):
         """(t, q, dq) of our joints from a serialized JointState, or raise ValueError."""
         try:
             sec, nanosec, blob, pos, vel = self._reader.read(raw)
-            if blob != self._names_blob:            # names changed: find our joints again
-                names = decode_names(blob, is_little_endian(raw))
-                self._names_blob = None
-                if len(set(names)) != len(names):
-                    dup = sorted({n for n in names if names.count(n) > 1})
-                    raise ValueError(f"joint state names {', '.join(dup)} more than once")
-                try:
-                    self.index = [names.index(n) for n in self.names]
-                except ValueError:
-                    missing = [n for n in self.names if n not in names]
-                    raise ValueError(f"joint state lacks {', '.join(missing)}") from None
-                i0 = self.index[0]
-                self._take = slice(i0, i0 + len(self.index)) \
-                    if self.index == list(range(i0, i0 + len(self.index))) \
-                    else np.array(self.index, dtype=np.intp)
-                self._n_names = len(names)
-                self._names_blob = blob
+            take = self.joints.update(raw, blob)    # JointNamesError: a ValueError
         except CdrError as exc:
             raise ValueError(f"unreadable joint state: {exc}") from None
-        m = self._n_names
+        m = self.joints.n_names
         if len(pos) != m or len(vel) != m:
             raise ValueError(f"joint state has {m} names, {len(pos)} positions and "
                              f"{len(vel)} velocities")
-        take = self._take
         q = pos[take].copy()                        # writable copies (Pinocchio wants them)
         dq = vel[take].copy()
         if not math.isfinite(float(q @ q + dq @ dq)):
             raise ValueError(f"joint state has NaN/inf: q = {q.tolist()}, dq = {dq.tolist()}")
         return sec + 1e-9 * nanosec, q, dq, (sec, nanosec)
-
-    _n_names = -1
 
     # -- the tick --------------------------------------------------------------------------
     def on_joint_state(self, msg):

@@ -21,10 +21,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
-from clhbvs_ros.nodes.cdr import CdrError
+from clhbvs_ros.lib.cdr import CdrError
 from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run, stamp_ns, Throttle, \
     TypeWatch
-from clhbvs_ros.nodes.image_cdr import parse_image
+from clhbvs_ros.lib.cdr import parse_image
 from clhbvs_ros.vision.tag_features import (check_intrinsics, FeatureError, image_to_gray,
                                             TagFeatureExtractor)
 
@@ -101,7 +101,7 @@ class FeatureNode(Node):
         self._setup_debug(p)
         # depth 1: when detection falls behind, the newest frame is processed, not a backlog
         # (a queue of 5 frames at 30 Hz is up to 165 ms of added latency). Raw: the pixels
-        # are read in place from the received bytes (nodes.image_cdr), not converted into a
+        # are read in place from the received bytes (lib.cdr), not converted into a
         # message object and back (1.5 ms per 640x480 rgb8 frame)
         self.create_subscription(Image, p["image_topic"], self.on_image, reliable(1), raw=True)
         self.create_subscription(CameraInfo, p["camera_info_topic"], self.on_info, reliable(20))
@@ -154,7 +154,7 @@ class FeatureNode(Node):
                       f"within {self.p['info_timeout_s']} s")
 
     def process(self, img, info):
-        """Detect, publish or warn; never raises. ``img``: an image_cdr.ImageView."""
+        """Detect, publish or warn; never raises. ``img``: a lib.cdr.ImageView."""
         t0 = time.perf_counter()
         t = img.sec + 1e-9 * img.nanosec
         header = Header(stamp=Time(sec=img.sec, nanosec=img.nanosec), frame_id=img.frame_id)

@@ -52,7 +52,8 @@ from clhbvs_ros.core import homography as hg
 from clhbvs_ros.core.board import BoardTracker, TooFewPoints
 from clhbvs_ros.core.geometry import rotation_error
 from clhbvs_ros.nodes.common import (ConfigError, declare, reliable, ROBOT_PARAMETERS, run,
-                                     Throttle, TypeWatch, unspun_node)
+                                     Throttle, TypeWatch)
+from clhbvs_ros.nodes.rclpy_private import take_raw, unspun_node
 from clhbvs_ros.lib.paths import resolve_config
 from clhbvs_ros.vision.reference import check_reference, load_reference, ReferenceError
 
@@ -183,8 +184,7 @@ class HomographyNode(Node):
             QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
 
         def take():
-            with sub.handle:
-                got = sub.handle.take_message(JointState, True)
+            got = take_raw(sub)
             return None if got is None else got[0]
         prior = RotationPrior(robot, CameraMount(hand_eye_rotation(p), np.zeros(3)), names,
                               p["joint_states_topic"], take)   # (the translation is unused)

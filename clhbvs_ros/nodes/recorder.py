@@ -8,7 +8,7 @@ message: at the demo's ~3,000 messages/s half the CPU of the EventsExecutor's pe
 dispatch, ``python -m clhbvs_ros.bench.cpu --recorder-costs``). Only a message whose
 bytes are not exactly the canonical CDR that rosbags writes and reads back is normalised
 through the rosbags typestore (deserialise + serialise): the check
-(:mod:`clhbvs_ros.lib.cdr_layout`) walks the bytes' sequence counts and string lengths
+(:mod:`clhbvs_ros.lib.cdr`) walks the bytes' sequence counts and string lengths
 without decoding them; what it catches are stray trailing bytes, e.g. from publishers of
 ``rclpy.serialization.serialize_message`` output of messages with empty arrays. The bag
 timestamp is the sim time of the latest /clock message received before it (DDS's reception
@@ -31,8 +31,9 @@ import time
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from clhbvs_ros.lib.cdr_layout import canonical_length
-from clhbvs_ros.nodes.common import ConfigError, declare, reliable, request_stop, unspun_node
+from clhbvs_ros.lib.cdr import canonical_length
+from clhbvs_ros.nodes.common import ConfigError, declare, reliable, request_stop
+from clhbvs_ros.nodes.rclpy_private import take_all_raw, unspun_node
 
 PARAMETERS = {
     "output": ("", "bag directory to create (must not exist)"),
@@ -112,7 +113,7 @@ class Recorder(Node):
         self.writer_lock = threading.Lock()
         self.waiting = set(topics)
         self.connections = {}
-        self.lengths = {}                   # connection id -> cdr_layout length (or None)
+        self.lengths = {}                   # connection id -> canonical length (or None)
         self.counts = {t: 0 for t in topics}
         self.normalised = {t: 0 for t in topics}
         self.sim_ns = 0
@@ -443,14 +444,7 @@ def _received(item):
 
 def _take_all(sub):
     """[(reception time [ns], bytes)] of every message DDS holds for ``sub``, in take order."""
-    out = []
-    handle, cls = sub.handle, sub.msg_type
-    with handle:
-        got = handle.take_message(cls, True)
-        while got is not None:
-            out.append((_rx_ns(got[1]), got[0]))
-            got = handle.take_message(cls, True)
-    return out
+    return [(_rx_ns(info), raw) for raw, info in take_all_raw(sub)]
 
 
 def _rx_ns(info):

@@ -67,7 +67,7 @@ class Sequencer:
                                                         self.measurements + 1), 10)
         if args.stop_at_sim_time is not None or args.kill_controller_at is not None:
             from rosgraph_msgs.msg import Clock
-            from clhbvs_ros.nodes.cdr import parse_stamp
+            from clhbvs_ros.lib.cdr import parse_stamp
             self.node.create_subscription(
                 Clock, "/clock", lambda raw: setattr(
                     self, "sim_t", (lambda s: s[0] + 1e-9 * s[1])(parse_stamp(raw))),

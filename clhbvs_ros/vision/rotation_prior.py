@@ -11,13 +11,13 @@ prior is needed once per reference (and after a reference switch).
 The joint states arrive at up to 1 kHz while a prior is needed on a few frames: the
 latest one is taken (``take``, e.g. from a subscription that is never spun) or stored
 (``store``) as serialized bytes, and parsed only when :meth:`RotationPrior.rotation` is
-asked (:mod:`clhbvs_ros.nodes.cdr`, no rclpy).
+asked (:mod:`clhbvs_ros.lib.cdr`, no rclpy).
 """
 
 import numpy as np
 
 from clhbvs_ros.core.robot_model import camera_rotation
-from clhbvs_ros.nodes.cdr import CdrError, decode_names, is_little_endian, parse_joint_state
+from clhbvs_ros.lib.cdr import CdrError, JointNamesError, JointSelector, parse_joint_state
 
 
 class RotationPrior:
@@ -41,8 +41,7 @@ class RotationPrior:
         self.topic = topic
         self.take = take
         self.raw = None            # serialized sensor_msgs/JointState, the latest
-        self._names_blob = None
-        self._index = None
+        self._joints = JointSelector(self.joint_names)
 
     def store(self, raw):
         """Keep the latest serialized joint state (a raw subscription's callback)."""
@@ -59,20 +58,18 @@ class RotationPrior:
             return None, f"no joint state received on {self.topic}"
         try:
             _, _, blob, position, _ = parse_joint_state(raw)
-            if blob != self._names_blob:
-                names = decode_names(blob, is_little_endian(raw))
-                missing = [n for n in self.joint_names if n not in names]
-                if missing:
-                    return None, (f"the joint state on {self.topic} has no {missing[0]} (its "
-                                  f"names: {names[:8]}; parameter joint_prefix?)")
-                self._index = np.array([names.index(n) for n in self.joint_names])
-                self._names_blob = blob
+            take = self._joints.update(raw, blob)
+        except JointNamesError as exc:
+            if not exc.missing:
+                return None, f"the joint state on {self.topic}: {exc}"
+            return None, (f"the joint state on {self.topic} has no {exc.missing[0]} (its "
+                          f"names: {exc.names[:8]}; parameter joint_prefix?)")
         except CdrError as exc:
             return None, f"the joint state on {self.topic} cannot be parsed: {exc}"
-        if position.size <= self._index.max():
+        if position.size != self._joints.n_names:
             return None, (f"the joint state on {self.topic} has {position.size} positions "
-                          f"for {len(self.joint_names)} joints")
-        q = position[self._index]
+                          f"for {self._joints.n_names} names")
+        q = position[take]
         if not np.all(np.isfinite(q)):
             return None, f"the joint state on {self.topic} has non-finite positions {q.tolist()}"
         return q, None

@@ -1,4 +1,4 @@
-"""The recorder's cheap canonical-length walk (clhbvs_ros.lib.cdr_layout) against rosbags.
+"""The recorder's cheap canonical-length walk (clhbvs_ros.lib.cdr) against rosbags.
 
 Every message type of the ROS 2 Jazzy typestore, with random contents (empty and non-empty
 sequences, strings of every length mod 4): the walk gives exactly the length of the bytes
@@ -13,7 +13,7 @@ import random
 import numpy as np
 from rosbags.typesys import get_typestore, Stores
 
-from clhbvs_ros.lib.cdr_layout import canonical_length
+from clhbvs_ros.lib.cdr import canonical_length
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 _NP = {"bool": np.bool_, "byte": np.uint8, "char": np.uint8, "int8": np.int8,
