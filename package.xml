@@ -24,6 +24,7 @@
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <!-- Not in rosdep on every platform: pin (Pinocchio), mujoco, apriltag-python,
        rosbags. scripts/setup_env.sh installs them from PyPI (scripts/requirements.txt). -->
 

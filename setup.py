@@ -48,6 +48,7 @@ setup(
             "controller_node = clhbvs_ros.nodes.controller_node:main",
             "recorder = clhbvs_ros.nodes.recorder:main",
             "bag_recover = clhbvs_ros.bag_recover:main_cli",
+            "calibrate_hand_eye = clhbvs_ros.calibrate_hand_eye:main_cli",
         ],
     },
 )

@@ -300,7 +300,7 @@ def _camera_pose(sc, q):
     from .core.geometry import project
     from .core.robot_model import CameraMount
     b_R_e, b_t_e = _robot(sc.model_path, sc.ee_frame).ee_pose(np.asarray(q, float))
-    mount = CameraMount(sc.e_R_c, sc.e_t_c)
+    mount = CameraMount(sc.true_e_R_c, sc.true_e_t_c)     # the real camera's view
     b_R_c, b_t_c = mount.camera_in_world(b_R_e, b_t_e)
     c_x = (sc.corners_world - b_t_c) @ b_R_c          # rows: b_R_c^T (x - b_t_c)
     front = bool(np.all(c_x[:, 2] > 0.0))

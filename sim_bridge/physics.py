@@ -69,7 +69,7 @@ class BridgePhysics:
         self.limit_torques = bool(limit_torques)
         self.q0 = np.asarray(scenario.q0 if q0 is None else q0, dtype=float)
         self.limiter = TorqueLimiter(dt=self.dt)
-        self.mount = CameraMount(scenario.e_R_c, scenario.e_t_c)
+        self.mount = CameraMount(scenario.true_e_R_c, scenario.true_e_t_c)   # the real mount
         self.flange_id = self.model.body(scenario.ee_frame).id
         # every body but the world is the robot's (desk and tag are world geoms)
         self._robot_bodies = np.arange(1, self.model.nbody)

@@ -86,8 +86,8 @@ def build_scene(scenario, desk_rgba=(0.55, 0.45, 0.35, 1.0)):
         cam = None
     if cam is None:
         raise SceneError(f"{scenario.model_path} has no camera 'camera_color'")
-    cam.pos = scenario.e_t_c
-    cam.quat = _quat_from_matrix(scenario.e_R_c @ np.diag([1.0, -1.0, -1.0]))
+    cam.pos = scenario.true_e_t_c              # the real mount (not the controller's belief)
+    cam.quat = _quat_from_matrix(scenario.true_e_R_c @ np.diag([1.0, -1.0, -1.0]))
     cam.resolution = [W, H]
     cam.focal_pixel = [K[0, 0], K[1, 1]]
     # measured convention: cx = (W - 1)/2 - principal_pixel[0], cy likewise
@@ -95,8 +95,8 @@ def build_scene(scenario, desk_rgba=(0.55, 0.45, 0.35, 1.0)):
     cam.sensor_size = [W * 1e-5, H * 1e-5]
     site = spec.site("camera_color_optical_frame")
     if site is not None:
-        site.pos = scenario.e_t_c
-        site.quat = _quat_from_matrix(scenario.e_R_c)
+        site.pos = scenario.true_e_t_c
+        site.quat = _quat_from_matrix(scenario.true_e_R_c)
     # -- tag: a thin box whose top face carries the texture ----------------------------
     corners = scenario.corners_world
     if corners.shape[0] != 4:

@@ -160,7 +160,8 @@ class OfflineSimulation:
         self.dt = float(self.mj_model.opt.timestep)
         self.flange_id = self.mj_model.body(scenario.ee_frame).id
         self.robot = RobotModel(scenario.model_path, scenario.ee_frame)
-        self.mount = CameraMount(scenario.e_R_c, scenario.e_t_c)
+        self.mount = CameraMount(scenario.e_R_c, scenario.e_t_c)          # the controller's
+        self.mount_true = CameraMount(scenario.true_e_R_c, scenario.true_e_t_c)   # the camera's
         self.kinematic = controller in BASELINES
         self.depth_scale = float(depth_scale)
         if self.kinematic:
@@ -179,7 +180,7 @@ class OfflineSimulation:
         """(c_R_b, c_t_b) from MuJoCo's current kinematics (ground truth)."""
         d = self.mj_data
         b_R_e = d.xmat[self.flange_id].reshape(3, 3)
-        return self.mount.world_in_camera(b_R_e, d.xpos[self.flange_id])
+        return self.mount_true.world_in_camera(b_R_e, d.xpos[self.flange_id])
 
     def teach(self, name, q):
         """Teach a reference image by placing the arm at q (teach by showing)."""
@@ -426,19 +427,19 @@ class OfflineSimulation:
             data.qpos[:] = q_hist[i]
             mujoco.mj_kinematics(self.mj_model, data)
             b_R_e = data.xmat[self.flange_id].reshape(3, 3)
-            c_R_b, c_t_b = self.mount.world_in_camera(b_R_e, data.xpos[self.flange_id])
+            c_R_b, c_t_b = self.mount_true.world_in_camera(b_R_e, data.xpos[self.flange_id])
             acc = acc + project(sc.K, sc.corners_world @ c_R_b.T + c_t_b)
         return acc / picks.size
 
     def _derive(self, S, R_e, t_e, dq, e_v, e_w):
         """Fill the derived series (errors, depths, Lyapunov V) from the raw samples."""
-        sc, mount = self.sc, self.mount
-        # z = k_3^T c_R_e b_R_e^T (b_x - b_t_c), b_t_c = b_t_e + b_R_e e_t_c    (7), (8)
-        b_t_c = t_e + R_e @ mount.e_t_c
-        k3c = sc.K[2] @ mount.c_R_e
+        sc = self.sc
+        # z = k_3^T c_R_e b_R_e^T (b_x - b_t_c), b_t_c = b_t_e + b_R_e e_t_c    (7), (8):
+        # z with the camera's true mount, z_hat with the controller's
         x_true = sc.x_true
-        S["z"] = np.einsum("j,nkj,nk->n", k3c, R_e, x_true - b_t_c)
-        S["z_hat"] = np.einsum("j,nkj,nk->n", k3c, R_e, S["x_hat"] - b_t_c)
+        for key, mount, x in (("z", self.mount_true, x_true), ("z_hat", self.mount, S["x_hat"])):
+            b_t_c = t_e + R_e @ mount.e_t_c
+            S[key] = np.einsum("j,nkj,nk->n", sc.K[2] @ mount.c_R_e, R_e, x - b_t_c)
         x_tilde = S["x_hat"] - x_true
         S["x_err"] = np.sqrt((x_tilde ** 2).sum(axis=1))
         S["u_err"], S["v_err"] = e_v[:, 0].copy(), e_v[:, 1].copy()

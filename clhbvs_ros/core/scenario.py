@@ -44,6 +44,17 @@ class Scenario:
     gains: Gains
     x_hat0: np.ndarray
     plants: dict = None      # name -> core.plant.Plant (built-ins ideal, realistic included)
+    # the simulated camera's real mount (camera.true_flange_T_camera; default: e_R_c, e_t_c,
+    # the controller's): the bridge and the offline plant image with it, the controller
+    # servos with e_R_c, e_t_c (a calibrated or deliberately wrong hand-eye)
+    true_e_R_c: np.ndarray = None
+    true_e_t_c: np.ndarray = None
+
+    def __post_init__(self):
+        if self.true_e_R_c is None:
+            self.true_e_R_c = self.e_R_c
+        if self.true_e_t_c is None:
+            self.true_e_t_c = self.e_t_c
 
     def plant(self, name):
         """Return the :class:`~clhbvs_ros.core.plant.Plant` called ``name``.
@@ -212,6 +223,9 @@ def parse_scenario(data, base_dir="."):
         switch_period_s=_scalar(s, "schedule.switch_period_s", positive=True),
         sequence=[str(n) for n in sequence], gains=gains,
         x_hat0=_vector(s, c + "x_hat0", 3), plants=plants)
+    if "true_flange_T_camera" in s["camera"]:
+        scenario.true_e_R_c = _rotation(s, "camera.true_flange_T_camera.R")
+        scenario.true_e_t_c = _vector(s, "camera.true_flange_T_camera.t", 3)
     if scenario.switch_period_s < 1.0 / scenario.camera_rate_hz:
         raise ScenarioError(f"field 'schedule.switch_period_s' = {scenario.switch_period_s:g} "
                             f"s is shorter than one camera frame (1 / camera.rate_hz = "
@@ -258,8 +272,8 @@ def check_robot_and_views(sc):
                                 f"limits [{lo[i]:g}, {hi[i]:g}] rad")
         data.qpos[:] = q
         mujoco.mj_kinematics(model, data)
-        b_R_c = data.xmat[ee].reshape(3, 3) @ sc.e_R_c
-        b_t_c = data.xpos[ee] + data.xmat[ee].reshape(3, 3) @ sc.e_t_c
+        b_R_c = data.xmat[ee].reshape(3, 3) @ sc.true_e_R_c       # the real camera's view
+        b_t_c = data.xpos[ee] + data.xmat[ee].reshape(3, 3) @ sc.true_e_t_c
         c_x = (sc.corners_world - b_t_c) @ b_R_c          # corners in the camera frame
         if np.any(c_x[:, 2] <= 1e-3):
             raise ScenarioError(f"field '{field}': the tag is behind the camera there "
