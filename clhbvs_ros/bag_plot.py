@@ -26,15 +26,17 @@ import numpy as np
 TABLE_TIMES = (24.0, 49.0, 74.0, 99.0)
 
 
-def read_bag(path):
-    """Return {topic: list of (t [s], message)} of the topics used here."""
+def read_bag(path, topics=None):
+    """Return {topic: list of (t [s], message)} of the topics used here (or ``topics``)."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import get_typestore, Stores
     wanted = {"/clhbvs/e_v", "/clhbvs/e_omega", "/clhbvs/x_hat", "/clhbvs/scalars",
               "/homography/points", "/joint_states", "/effort_controller/commands",
               "/franka/joint_states",             # franka_ros2's 1 kHz joint states
               "/ground_truth/tag_corners", "/ground_truth/scenario", "/clhbvs/reference",
-              "/clhbvs/scene/corners"}          # Remark 4 reconstruction (base frame)
+              "/clhbvs/scene/corners",          # Remark 4 reconstruction (base frame)
+              "/clhbvs/calibration_health"}     # its check against the tag's known shape
+    wanted = set(topics) if topics is not None else wanted
     out = {t: [] for t in wanted}
     from pathlib import Path
     with AnyReader([Path(path).resolve()],
@@ -135,6 +137,8 @@ def series(bag, label, x_true=None, dt=0.01, feature_index=None):
     S["corners_hat"] = np.array([r[1] for r in rc]) if rc else np.zeros((0, 4, 3))
     S["corners_true"] = np.asarray(info["corners_world"]) if "corners_world" in info else None
     S["corner_err"] = np.full(t.size, np.nan)
+    S["health"] = [(_stamp(m), st.level, st.message, {kv.key: kv.value for kv in st.values})
+                   for _, m in bag.get("/clhbvs/calibration_health", []) for st in m.status]
     if rc and S["corners_true"] is not None and \
             S["corners_hat"].shape[1:] == S["corners_true"].shape:
         err = np.linalg.norm(S["corners_hat"] - S["corners_true"], axis=2).max(axis=1)
@@ -162,6 +166,32 @@ def corners_markdown(S):
             else:
                 tru, err = "-", "-"
             lines.append(f"| {ts:.0f} | Q{j + 1} | {est} | {tru} | {err} |")
+    return "\n".join(lines) + "\n"
+
+
+def health_markdown(S):
+    """Calibration health table (controller_node's /clhbvs/calibration_health).
+
+    1 s before each switch: the reconstructed tag's side against the known one, the learned
+    point's drift.
+    """
+    if not S.get("health"):
+        return ""
+    lines = [f"{S['label']}: calibration health (Remark 4 tag vs its known side; learned "
+             f"point across reference switches)", "",
+             "| t [s] | status | reconstructed side [mm] | known side [mm] | scale error [%] "
+             "| learned point drift [mm] |", "|---|---|---|---|---|---|"]
+    times = np.array([h[0] for h in S["health"]])
+    for ts in S.get("table_times", TABLE_TIMES):
+        if ts > S["t"][-1] + 1e-9 or not np.any(times <= ts + 1e-9):
+            continue
+        _, level, message, v = S["health"][int(np.nonzero(times <= ts + 1e-9)[0][-1])]
+        status = "OK" if level == 0 else "FLAGGED"
+        lines.append(f"| {ts:.0f} | {status} | {v.get('reconstructed_side_mm', '-')} | "
+                     f"{v.get('known_side_mm', '-')} | {v.get('scale_error_percent', '-')} | "
+                     f"{v.get('learned_point_drift_mm', '-')} |")
+    last = S["health"][-1]
+    lines += ["", f"last status: {'OK' if last[1] == 0 else 'FLAGGED'}: {last[2]}"]
     return "\n".join(lines) + "\n"
 
 
@@ -240,8 +270,8 @@ def main(argv=None):
         plot_fig5(runs, args.png, title=" vs ".join(labels))
     if args.csv:
         write_csv(runs[0], args.csv)
-    text = "\n".join(table_markdown(S) + ("\n" + corners_markdown(S)
-                                          if corners_markdown(S) else "") for S in runs)
+    parts = [[table_markdown(S), corners_markdown(S), health_markdown(S)] for S in runs]
+    text = "\n".join("\n".join(p for p in run if p) for run in parts)
     print(text)
     if args.table:
         with open(args.table, "w", encoding="utf-8") as f:

@@ -40,7 +40,7 @@ def _fmt_mount(R, t):
 
 
 def report(cal, truth=None, meta=None):
-    """The report.json content of a :class:`~clhbvs_ros.core.hand_eye.Calibration`."""
+    """Return the report.json content of a :class:`~clhbvs_ros.core.hand_eye.Calibration`."""
     methods = {}
     for name, res in cal.methods.items():
         entry = {"residual_px_rms": res.rms_px,
@@ -83,7 +83,7 @@ def plot_residuals(cal, path):
 
 
 def calibrated_scenario(path, cal, keep_truth):
-    """The scenario file's content with the refined mount as ``camera.flange_T_camera``.
+    """Return the scenario file's content with the refined mount as ``camera.flange_T_camera``.
 
     ``keep_truth``: write the file's own (true) mount as ``camera.true_flange_T_camera``
     so a simulation keeps imaging with it.
@@ -135,13 +135,13 @@ def _summary(rep):
 
 # -- view sources -----------------------------------------------------------------------------
 def views_from_bag(path, robot, joint_names, still_s=0.5):
-    """Views at the still moments of a bag: joint states + feature_node's corners.
+    """Return the views at the still moments of a bag (joint states + feature_node's corners).
 
     A view per still interval (every joint slower than STILL_SPEED for ``still_s``): the
     median corners of the interval's frames and the median joint positions.
     """
     from clhbvs_ros.bag_plot import read_bag
-    bag = read_bag(path)
+    bag = read_bag(path, ("/joint_states", "/franka/joint_states", "/features/corners"))
     js = bag.get("/joint_states") or bag.get("/franka/joint_states") or []
     corners = bag.get("/features/corners") or []
     if not js:

@@ -110,7 +110,7 @@ def parameters(scenario, scenario_path, references):
         "tau_d": float(g.tau_d), "x_hat0": [float(v) for v in s.x_hat0],
         "feature_index": int(s.feature_index), "reference_files": files,
         "reference_sequence": list(s.sequence), "switch_period_s": float(s.switch_period_s),
-        "base_frame": base})
+        "base_frame": base, "tag_side_m": float(s.tag_side_m)})
     out["feature_node"].update({"tag_family": s.tag_family, "tag_id": int(s.tag_id)})
     out["homography_node"].update({"reference_files": files, "reference": s.sequence[0],
                                    # the rotation prior of references without a normal

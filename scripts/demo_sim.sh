@@ -146,11 +146,11 @@ ENCODING=(-p image_encoding:=mono8); [[ $ROBOT == fr3 ]] && ENCODING=()
 WINDOW=(-p detection_window:=false); [[ $MODE == realtime ]] && WINDOW=(-p detection_window:=true)
 ARMATURE="[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"
 [[ $MODE == realtime ]] && ARMATURE="[0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1]"
-TOPICS="['/joint_states','/effort_controller/commands','/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/scalars','/clhbvs/reference','/clhbvs/scene/corners','/clhbvs/scene/plane_normal','/clhbvs/scene/plane_offset','/clhbvs/markers','/ground_truth/camera_pose','/ground_truth/tag_corners','/ground_truth/scenario','/clock']"
+TOPICS="['/joint_states','/effort_controller/commands','/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/scalars','/clhbvs/reference','/clhbvs/scene/corners','/clhbvs/scene/plane_normal','/clhbvs/scene/plane_offset','/clhbvs/markers','/clhbvs/calibration_health','/ground_truth/camera_pose','/ground_truth/tag_corners','/ground_truth/scenario','/clock']"
 RECORDER_ARGS=()
 if [[ $ROBOT == fr3 ]]; then   # franka_ros2's and realsense2_camera's names (config/fr3/recorder.yaml)
   RECORDER_ARGS=(--params-file "$PARAMS/recorder.yaml")
-  TOPICS="['/franka/joint_states','/joint_states','/effort_controller/commands','/camera/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/scalars','/clhbvs/reference','/clhbvs/scene/corners','/clhbvs/scene/plane_normal','/clhbvs/scene/plane_offset','/clhbvs/markers','/ground_truth/camera_pose','/ground_truth/tag_corners','/ground_truth/scenario','/clock']"
+  TOPICS="['/franka/joint_states','/joint_states','/effort_controller/commands','/camera/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/scalars','/clhbvs/reference','/clhbvs/scene/corners','/clhbvs/scene/plane_normal','/clhbvs/scene/plane_offset','/clhbvs/markers','/clhbvs/calibration_health','/ground_truth/camera_pose','/ground_truth/tag_corners','/ground_truth/scenario','/clock']"
 fi
 start=$(date +%s.%N)
 echo "demo_sim: $CONTROLLER-HBVS on $ROBOT ($PLANT plant), scenario $NAME, $DURATION s sim, $MODE, ROS_DOMAIN_ID=$ROS_DOMAIN_ID, discovery $ROS_AUTOMATIC_DISCOVERY_RANGE -> $OUT"

@@ -1,4 +1,4 @@
-"""Hand-eye calibration from the servoing tag (core.hand_eye, python -m clhbvs_ros.calibrate_hand_eye).
+"""Hand-eye calibration from the servoing tag (core.hand_eye, calibrate_hand_eye).
 
 Offline, no ROS: simulated views of the scenario's tag with its true mount, the five OpenCV
 closed forms and the joint reprojection refinement; degenerate view sets; the written
@@ -137,3 +137,112 @@ def test_offline_sim_images_with_the_true_mount_and_servos_with_the_believed_one
     for name in paper.references:
         assert np.allclose(a.references[name].p_r, b.references[name].p_r, atol=1e-12)
     assert not np.allclose(b.mount.e_R_c, b.mount_true.e_R_c)
+
+
+def _write_bag(path, views, names, still_s=1.0, move_s=0.5, rate=100.0, cam_rate=30.0):
+    """A bag like a guided calibration: the arm still at each view (corners at 30 Hz) and
+    moving between views (corners of a moving arm: not a view)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    T = ts.types
+    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+    JS, Poly = T["sensor_msgs/msg/JointState"], T["geometry_msgs/msg/PolygonStamped"]
+    P32, Polygon = T["geometry_msgs/msg/Point32"], T["geometry_msgs/msg/Polygon"]
+    w = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    w.open()
+    c_js = w.add_connection("/joint_states", JS.__msgtype__, typestore=ts)
+    c_px = w.add_connection("/features/corners", Poly.__msgtype__, typestore=ts)
+
+    def header(t):
+        return Header(stamp=Time(sec=int(t), nanosec=int(round((t % 1) * 1e9))), frame_id="")
+    t, qs = 1.0, [v.q for v in views]
+    out = []
+    for k, v in enumerate(views):
+        segs = [(still_s, qs[k], qs[k])]
+        if k + 1 < len(views):
+            segs.append((move_s, qs[k], qs[k + 1]))
+        for dur, qa, qb in segs:
+            n = int(round(dur * rate))
+            for i in range(n):
+                q = qa + (qb - qa) * i / n
+                out.append((t, c_js, JS(header=header(t), name=names, position=q,
+                                        velocity=np.zeros(7), effort=np.zeros(7)),
+                            JS.__msgtype__))
+                if i % int(rate / cam_rate) == 0:
+                    pts = v.pixels if qa is qb else v.pixels + 5.0 * i / n
+                    out.append((t + 1e-4, c_px, Poly(header=header(t), polygon=Polygon(
+                        points=[P32(x=float(a), y=float(b), z=0.0) for a, b in pts])),
+                        Poly.__msgtype__))
+                t += 1.0 / rate
+    for tt, conn, msg, kind in sorted(out, key=lambda m: m[0]):
+        w.write(conn, int(tt * 1e9), ts.serialize_cdr(msg, kind))
+    w.close()
+
+
+def test_views_from_a_recorded_bag(paper, robot, tmp_path):
+    """Joint states + feature_node's corners: one view per still interval, the motion
+    between views is no view; the calibration is the simulated views' one."""
+    from clhbvs_ros.calibrate_hand_eye import main, views_from_bag
+    from clhbvs_ros.core.hand_eye import calibrate, simulate_views
+    views = simulate_views(paper, robot, 6, pixel_noise=0.0, seed=5)
+    names = [f"panda_joint{i}" for i in range(1, 8)]
+    bag = str(tmp_path / "cal_bag")
+    _write_bag(bag, views, names)
+    got = views_from_bag(bag, robot, names)
+    assert len(got) == 6
+    for a, b in zip(got, views):            # Point32: float32 pixels
+        assert np.abs(a.pixels - b.pixels).max() < 1e-4 and np.abs(a.q - b.q).max() < 1e-9
+    rot, trans = _errors(calibrate(paper.K, paper.tag_side_m, got), paper)["refined"]
+    assert rot < 1e-3 and trans < 1e-2
+    out = tmp_path / "out"
+    assert main(["--bag", bag, "--scenario", PAPER_SCENARIO, "--out", str(out)]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["views_used"] == 6 and "rotation_error_deg" not in rep["methods"]["refined"]
+
+
+# -- calibration health while servoing ---------------------------------------------------
+def test_tag_shape_of_a_scaled_and_a_sheared_tag():
+    from clhbvs_ros.core.hand_eye import tag_model
+    from clhbvs_ros.core.health import tag_shape
+    sq = tag_model(0.1)
+    s = tag_shape(sq, 0.1)
+    assert abs(s.scale_error) < 1e-12 and s.angle_error_deg < 1e-9 and s.diagonal_ratio < 1e-12
+    assert tag_shape(1.05 * sq, 0.1).scale_error == pytest.approx(0.05)
+    sheared = sq + np.outer(sq[:, 1], [0.2, 0.0, 0.0])
+    assert tag_shape(sheared, 0.1).angle_error_deg > 5.0
+
+
+def test_health_flags_a_depth_scale_error_of_the_reconstruction_not_the_true_one(paper):
+    """Remark 4 with b_x_hat where a wrong depth puts it (z_hat = 1.05 z along Q's ray):
+    the tag comes out 5 % larger and the check names the hand-eye; with the true point OK."""
+    from clhbvs_ros.core.geometry import project
+    from clhbvs_ros.core.health import CalibrationHealth
+    from clhbvs_ros.core.offline_sim import OfflineSimulation
+    from clhbvs_ros.core.reconstruction import reconstruct
+    sim = OfflineSimulation(paper)
+    ref = sim.references["pose1"]
+    fi = paper.feature_index
+    c_x = paper.corners_world @ ref.c_R_b.T + ref.c_t_b
+    pixels = project(paper.K, c_x)
+    verdicts = []
+    for scale in (1.0, 1.05):
+        x_hat = ref.c_R_b.T @ (scale * c_x[fi] - ref.c_t_b)
+        scene = reconstruct(paper.K, pixels, fi, x_hat, np.eye(3), ref.n_r, ref.c_R_b, ref.c_t_b)
+        h = CalibrationHealth(paper.tag_side_m)
+        h.add("pose1", scene.b_x, x_hat)
+        verdicts.append(h.problems())
+    assert verdicts[0] == []
+    assert len(verdicts[1]) == 1 and "+5.0 %" in verdicts[1][0] and "hand-eye" in verdicts[1][0]
+
+
+def test_health_learned_point_drift_across_reference_switches():
+    from clhbvs_ros.core.hand_eye import tag_model
+    from clhbvs_ros.core.health import CalibrationHealth
+    h = CalibrationHealth(0.1, drift_tolerance_m=0.002)
+    sq = tag_model(0.1)
+    x = np.array([0.5, 0.0, 0.05])
+    for ref, dx in (("a", 0.0), ("a", 0.0), ("b", 0.0005), ("c", 0.004), ("d", 0.004)):
+        h.add(ref, sq, x + np.array([dx, 0.0, 0.0]))
+    assert len(h.x_end) == 3 and h.drift_m == pytest.approx(0.0035)
+    assert any("moved 3.50 mm" in p for p in h.problems())

@@ -186,6 +186,10 @@ def _mean_pose(Ts):
     return _T(R, np.mean([T[:3, 3] for T in Ts], axis=0))
 
 
+#: typical step of a pose's parameters (rotation vector [rad], translation [m])
+_SCALE = np.r_[0.1, 0.1, 0.1, 0.01, 0.01, 0.01]
+
+
 def fit_tag(K, views, obj, X):
     """Tag pose Y = b_T_t minimising the reprojection error for a fixed mount X."""
     pix = np.array([v.pixels for v in views])
@@ -194,8 +198,7 @@ def fit_tag(K, views, obj, X):
 
     def res(d):
         return (_project_tag(K, views, obj, X, _perturb(Y0, d)) - pix).ravel()
-    sol = least_squares(res, np.zeros(6), method="lm", x_scale=np.r_[0.1, 0.1, 0.1,
-                                                                      0.01, 0.01, 0.01])
+    sol = least_squares(res, np.zeros(6), method="lm", x_scale=_SCALE)
     return _perturb(Y0, sol.x)
 
 
@@ -206,8 +209,7 @@ def refine(K, views, obj, X0, Y0):
     def res(d):
         return (_project_tag(K, views, obj, _perturb(X0, d[:6]), _perturb(Y0, d[6:]))
                 - pix).ravel()
-    scale = np.tile(np.r_[0.1, 0.1, 0.1, 0.01, 0.01, 0.01], 2)
-    sol = least_squares(res, np.zeros(12), method="lm", x_scale=scale)
+    sol = least_squares(res, np.zeros(12), method="lm", x_scale=np.tile(_SCALE, 2))
     return _perturb(X0, sol.x[:6]), _perturb(Y0, sol.x[6:])
 
 

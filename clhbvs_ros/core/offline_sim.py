@@ -20,6 +20,7 @@ from .baselines import BASELINES
 from .cl_hbvs import CLHBVSController, Gains
 from .cramer_rao import CramerRaoBound
 from .geometry import project, rotation_error
+from .health import tag_shape
 from .latency import LatencyCompensator
 from .learning_law import ie_reached, LearningLaw
 from .limits import TorqueLimiter
@@ -244,7 +245,8 @@ class OfflineSimulation:
         rec = self.record_every
         n_rec = n_ticks // rec + 1
         keys = ("u_r", "v_r", "alpha", "z_r", "lambda_min", "in_view",
-                "u_err_true", "v_err_true", "rot_err_true", "alpha_true", "ie", "corner_err")
+                "u_err_true", "v_err_true", "rot_err_true", "alpha_true", "ie", "corner_err",
+                "tag_scale_err")
         S = {k: np.full(n_rec, np.nan) for k in keys}
         S["q"] = np.full((n_rec, 7), np.nan)
         S["tau"] = np.full((n_rec, 7), np.nan)
@@ -271,7 +273,7 @@ class OfflineSimulation:
         ref = None
         ref_name = None
         failures = 0
-        corner_err = np.nan
+        corner_err = tag_scale_err = np.nan
         frames = {}                    # capture time -> (in view, p_all, n_r) of a frame
         applied_t = None
         due = []                       # (arrival tick, capture tick, capture time, points, R)
@@ -346,8 +348,10 @@ class OfflineSimulation:
                                                                         kin_img.b_t_e))
                         corner_err = float(np.linalg.norm(scene.b_x - sc.corners_world,
                                                           axis=1).max())
+                        # calibration health: the learned tag's side vs the known one
+                        tag_scale_err = tag_shape(scene.b_x, sc.tag_side_m).scale_error
                     except ReconstructionError:
-                        corner_err = np.nan
+                        corner_err = tag_scale_err = np.nan
             taus[k] = tau
             out = rt.out
             if k % rec == 0:             # raw samples; derived series after the loop
@@ -375,6 +379,7 @@ class OfflineSimulation:
                     S["lambda_min"][i] = ctl.memory.lambda_min
                     S["ie"][i] = float(ie_reached(ctl.memory))
                     S["corner_err"][i] = corner_err
+                    S["tag_scale_err"][i] = tag_scale_err
                 if crb is not None:
                     crb_cov[i] = crb.covariance()
                 S["segment"][i] = seg
@@ -513,7 +518,8 @@ class OfflineSimulation:
                             "u_err_true": float(S["u_err_true"][i]),
                             "v_err_true": float(S["v_err_true"][i]),
                             "rot_err_true": float(S["rot_err_true"][i]),
-                            "corner_err": float(S["corner_err"][i])})
+                            "corner_err": float(S["corner_err"][i]),
+                            "tag_scale_err": float(S["tag_scale_err"][i])})
             if "z_crb" in S:                    # Cramer-Rao bounds from the images so far
                 samples[-1].update(z_crb=float(S["z_crb"][i]), x_crb=float(S["x_crb"][i]))
         # Largest relative increase of V (32) between consecutive samples of one

@@ -147,6 +147,14 @@ PARAMETERS = {
     "markers_rate_hz": (5.0, "at most this many marker arrays per second of image stamps"),
     "marker_pixel_noise_px": (0.1, "pixel noise sigma [px] that scales the b_x_hat "
                               "uncertainty ellipsoid"),
+    "tag_side_m": (0.0, "the tag's known side [m] for the calibration health check "
+                   "(/clhbvs/calibration_health); 0: unknown, only the learned point's drift"),
+    "health_scale_tolerance": (0.01, "calibration health: flag a reconstructed tag side "
+                               "this far from tag_side_m (relative)"),
+    "health_drift_tolerance_m": (0.002, "calibration health: flag the learned point moving "
+                                 "this far between reference segments [m]"),
+    "health_rate_hz": (1.0, "at most this many /clhbvs/calibration_health messages per "
+                       "second of image stamps"),
 }
 
 
@@ -185,6 +193,31 @@ class ScenePublisher:
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
             node.create_subscription(String, "/ground_truth/scenario", self._on_truth, latched)
         self.scene = None
+        from diagnostic_msgs.msg import DiagnosticArray
+        from clhbvs_ros.core.health import CalibrationHealth
+        self.health = CalibrationHealth(p["tag_side_m"], p["health_scale_tolerance"],
+                                        drift_tolerance_m=p["health_drift_tolerance_m"])
+        self.pub_health = node.create_publisher(DiagnosticArray, "/clhbvs/calibration_health",
+                                                qos)
+        self.last_health_t = None
+
+    def _publish_health(self, stamp, t_img):
+        """/clhbvs/calibration_health: WARN naming the failed checks, or OK."""
+        if self.last_health_t is not None and \
+                0 <= t_img - self.last_health_t < 1.0 / max(self.p["health_rate_hz"], 1e-9):
+            return
+        self.last_health_t = t_img
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        problems = self.health.problems()
+        st = DiagnosticStatus(name="clhbvs/calibration_health", hardware_id="camera_mount")
+        st.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        st.message = "; ".join(problems) if problems else \
+            "learned tag has the known side and shape; learned point steady"
+        st.values = [KeyValue(key=k, value=v) for k, v in self.health.values()]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = stamp
+        arr.header.frame_id = self.base
+        self.pub_health.publish(arr)
 
     def _on_truth(self, msg):
         """Keep the true tag of a simulated run (sim_bridge's /ground_truth/scenario JSON)."""
@@ -199,26 +232,27 @@ class ScenePublisher:
                       "no true tag marker")
 
     def on_measurement(self, stamp, t_img, K, pixels, feature_index, x_hat, R_tilde, n_r,
-                       mount, kin_img, memory):
+                       mount, kin_img, memory, reference=None):
         """Reconstruct from one applied image and publish; never raises."""
+        from clhbvs_ros.core.learning_law import ie_reached
         from clhbvs_ros.core.reconstruction import reconstruct, ReconstructionError
         if self.last_t is not None and t_img > self.last_t:
             self.period_s = t_img - self.last_t
         self.last_t = t_img
-        if self.pub_corners is None and self.pub_markers is None:
-            return
         try:
             c_R_b, c_t_b = mount.world_in_camera(kin_img.b_R_e, kin_img.b_t_e)
             if n_r is None:
                 raise ReconstructionError("the reference file has no plane normal")
             scene = reconstruct(K, pixels, feature_index, x_hat, R_tilde, n_r, c_R_b, c_t_b)
         except (ReconstructionError, ValueError, np.linalg.LinAlgError) as exc:
-            from clhbvs_ros.core.learning_law import ie_reached
             if ie_reached(memory):           # before IE b_x_hat may be anywhere: no warning
                 self.warn("warning", "reconstruction", f"no Remark 4 reconstruction at "
                           f"t = {t_img:.3f} s: {exc}")
             return
         self.scene = scene
+        if ie_reached(memory):               # b_x_hat learned: the scene must be the tag
+            self.health.add(reference, scene.b_x, x_hat)
+            self._publish_health(stamp, t_img)
         if self.pub_corners is not None:
             for pub, msg in zip((self.pub_corners, self.pub_normal, self.pub_offset),
                                 scene_messages(stamp, self.base, scene)):
@@ -277,7 +311,7 @@ class SceneLaw(CLHBVSLaw):
             self.scene.on_measurement(Time(sec=sec, nanosec=nsec), meas.t, c.K,
                                       np.asarray(meas.points)[:, :2], self.fi, x_hat, meas.R,
                                       self.normals.get(meas.reference), c.mount, kin_img,
-                                      memory)
+                                      memory, meas.reference)
 
 
 class _MemoryAt:
