@@ -43,6 +43,7 @@ controller_node:
     executor: events
     robot_silence_s: 0.1
     robot_frozen_s: 0.2
+    tag_side_m: 0.116592
     camera_info_topic: camera/camera/color/camera_info
     transform_topic: homography/transform
     points_topic: homography/points
