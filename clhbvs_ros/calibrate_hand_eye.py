@@ -5,12 +5,11 @@ Usage (from the activated venv; ``ros2 run clhbvs_ros calibrate_hand_eye`` takes
     python -m clhbvs_ros.calibrate_hand_eye --simulate --scenario config/scenarios/paper.yaml \
         --views 15 --pixel-noise 0.3 --seed 0 --out DIR
     python -m clhbvs_ros.calibrate_hand_eye --bag BAG --scenario FILE --out DIR
-    python -m clhbvs_ros.calibrate_hand_eye --live --scenario FILE --out DIR
 
-The views: generated around the scenario's tag with its true mount (``--simulate``), the
-still moments of a recorded bag (``/joint_states`` + feature_node's ``/features/corners``),
-or collected while the user guides the arm (``--live``: a view whenever the arm has been
-still for ``--still-s``, or on Enter). The scenario gives K, the tag's side and the robot.
+The views: generated around the scenario's tag with its true mount (``--simulate``), or the
+still moments of a recorded bag (``/joint_states`` + feature_node's ``/features/corners``,
+recorded while the user guides the arm from pose to pose). The scenario gives K, the tag's
+side and the robot.
 
 Writes DIR/report.json (per method: ``rotation_error_deg`` and ``translation_error_mm``
 against the truth in simulation, residual px), DIR/residuals.png (per view) and
@@ -215,12 +214,10 @@ def main(argv=None):
     src.add_argument("--simulate", action="store_true",
                      help="generate views around the scenario's tag with its true mount")
     src.add_argument("--bag", help="a recorded bag with /joint_states and /features/corners")
-    src.add_argument("--live", action="store_true",
-                     help="collect views from the running nodes while the arm is guided")
     ap.add_argument("--scenario", required=True, help="scenario YAML (K, tag side, robot)")
     ap.add_argument("--out", required=True, help="directory for report.json, residuals.png, "
                     "scenario.yaml")
-    ap.add_argument("--views", type=int, default=15, help="simulate/live: views to take")
+    ap.add_argument("--views", type=int, default=15, help="simulate: views to generate")
     ap.add_argument("--pixel-noise", type=float, default=0.3,
                     help="simulate: corner noise std [px]")
     ap.add_argument("--seed", type=int, default=0, help="simulate: random seed")
@@ -228,9 +225,9 @@ def main(argv=None):
                     help="simulate: general poses, or rotations about the optical axis only "
                     "(a degenerate set)")
     ap.add_argument("--still-s", type=float, default=0.5,
-                    help="bag/live: the arm still this long makes a view [s]")
+                    help="bag: the arm still this long makes a view [s]")
     ap.add_argument("--joint-prefix", default=None,
-                    help="bag/live: joint-name prefix (default: the model's)")
+                    help="bag: joint-name prefix (default: the model's)")
     args = ap.parse_args(argv)
     try:
         if args.views < 1:
@@ -252,15 +249,10 @@ def main(argv=None):
             robot = RobotModel(sc.model_path, sc.ee_frame)
             prefix = args.joint_prefix or model_names(sc.model_path)[0]
             names = [f"{prefix}joint{i}" for i in range(1, 8)]
-            if args.bag:
-                if not os.path.exists(args.bag):
-                    raise CalibrationError(f"--bag: no such bag {args.bag!r}")
-                views = views_from_bag(args.bag, robot, names, args.still_s)
-                meta.update(source=f"bag {os.path.abspath(args.bag)}")
-            else:
-                from clhbvs_ros.nodes.hand_eye_collector import collect
-                views = collect(robot, names, args.views, args.still_s)
-                meta.update(source="live")
+            if not os.path.exists(args.bag):
+                raise CalibrationError(f"--bag: no such bag {args.bag!r}")
+            views = views_from_bag(args.bag, robot, names, args.still_s)
+            meta.update(source=f"bag {os.path.abspath(args.bag)}")
         cal = calibrate(sc.K, sc.tag_side_m, views)
         rep = _write(args, cal, truth, meta)
     except (ScenarioError, CalibrationError) as exc:

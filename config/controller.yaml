@@ -39,6 +39,7 @@ controller_node:
     commands_topic: /effort_controller/commands
     joint_states_topic: /joint_states
     base_frame: panda_link0
+    tag_side_m: 0.116592                 # the calibration health check's known side
     executor: events                     # rclpy EventsExecutor; or single_threaded
     # simulation: in lockstep the bridge waits for rendering and the vision pipeline, so
     # the joint-state stream pauses by design; a simulated robot never freezes (the
