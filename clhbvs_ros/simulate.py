@@ -76,6 +76,10 @@ def build_parser():
                     help="plant of the scenario's plant: section: ideal (the paper's, "
                     "default) or realistic (rotor inertia, Gaz 2019 friction, encoder noise, "
                     "60 +- 10 ms camera latency), or another the scenario defines")
+    ap.add_argument("--camera", default=None,
+                    help="camera model (core.camera_model): ideal (the paper's pinhole), "
+                    "realistic (lens distortion, sensor noise, 10 ms exposure) or one of the "
+                    "scenario's camera.models (default: the scenario's camera.model)")
     ap.add_argument("--latency-compensation", default="off", choices=("on", "off"),
                     help="propagate each measurement from its capture to now with the "
                     "robot's kinematics (default off: the paper's law)")
@@ -181,6 +185,10 @@ def main(argv=None):
         plant = scenario.plant(args.plant)
     except ScenarioError as exc:
         return _fail(f"{path}: {exc}" if "plant " not in str(exc)[:7] else f"--plant: {exc}")
+    try:
+        camera = scenario.camera(args.camera)
+    except ScenarioError as exc:
+        return _fail(f"--camera: {exc}")
     names = ["cl", "ad"] if args.controller == "both" else [args.controller]
     results, series = {}, []
     for name in names:
@@ -188,6 +196,7 @@ def main(argv=None):
                                 seed=seed, torque_limits=args.torque_limits,
                                 vision_delay_s=delay, switch_ramp_s=ramp,
                                 baseline_lambda=lam, depth_scale=depth_scale, plant=plant,
+                                camera=camera,
                                 latency_compensation=args.latency_compensation == "on",
                                 friction_compensation=args.friction_compensation == "on",
                                 learning_law=LearningLaw(

@@ -11,7 +11,7 @@ usage() {
   cat <<'EOF'
 Usage: bash scripts/demo_sim.sh [--scenario FILE] [--controller cl|ad] [--duration S]
                                 [--out DIR] [--realtime] [--network] [--plant ideal|realistic]
-                                [--learning-law L]
+                                [--learning-law L] [--camera ideal|realistic]
   --scenario FILE   a scenario YAML (config/scenarios/*.yaml): its references are taught in
                     simulation into DIR/references, the nodes' parameter files written from
                     it into DIR/params, its schedule run. Default: the paper's scenario with
@@ -30,6 +30,10 @@ Usage: bash scripts/demo_sim.sh [--scenario FILE] [--controller cl|ad] [--durati
                     RealSense run (config/fr3/, scenario config/scenarios/fr3.yaml), against
                     the bridge's franka_ros2 profile (default: panda, the paper's set-up)
   --learning-law L  paper (eq. 30, default) or ie_hold (docs/design.md)
+  --camera NAME     the bridge's camera model (core.camera_model, docs/scenarios.md): ideal
+                    (the paper's pinhole) or realistic (Brown-Conrady distortion published in
+                    CameraInfo D and undistorted by feature_node, sensor noise, 10 ms motion
+                    blur), or one of the scenario's camera.models; default: its camera.model
   --network         let other machines reach the nodes (ROS_AUTOMATIC_DISCOVERY_RANGE=
                     SUBNET); default LOCALHOST, on a private ROS_DOMAIN_ID (docs/security.md)
 Leaves DIR with bag/, fig5.png, run.csv, table.md (Table II analog from the run's own
@@ -40,6 +44,7 @@ die() { echo "demo_sim: error: $*" >&2; exit 2; }
 SCENARIO=""; CONTROLLER=cl; DURATION=""; OUT=""; MODE=lockstep; ROBOT=panda; GRAPH=local
 PLANT=ideal
 LAW=paper
+CAMERA=""
 # Options: one case each; a new option sets a variable here and is used below.
 while [[ $# -gt 0 ]]; do
   case "$1" in
@@ -53,6 +58,7 @@ while [[ $# -gt 0 ]]; do
     --network) GRAPH=network; shift ;;
     --plant) PLANT="${2:-}"; [[ -n "$PLANT" ]] || die "--plant needs a name"; shift 2 ;;
     --learning-law) LAW="${2:-}"; shift 2 ;;
+    --camera) CAMERA="${2:-}"; [[ -n "$CAMERA" ]] || die "--camera needs a name"; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) die "unknown option '$1' (see --help)" ;;
   esac
@@ -86,11 +92,12 @@ from clhbvs_ros.core.scenario import load_scenario, ScenarioError
 try:
     s = load_scenario(sys.argv[1])
     p = s.plant(sys.argv[2])
+    c = s.camera(sys.argv[3] or None)
 except ScenarioError as exc:
     sys.exit(f'demo_sim: error: {exc}')
 print(s.name, s.switch_period_s * len(s.sequence),
-      p.camera_latency_s + p.camera_latency_jitter_s)" "$SCENARIO" "$PLANT") || exit 2
-read -r NAME SCHEDULE_S PLANT_LATENCY_S <<<"$info"
+      p.camera_latency_s + p.camera_latency_jitter_s, c.name)" "$SCENARIO" "$PLANT" "$CAMERA") || exit 2
+read -r NAME SCHEDULE_S PLANT_LATENCY_S CAMERA <<<"$info"
 DURATION="${DURATION:-$SCHEDULE_S}"
 if [[ -z "$OUT" ]]; then
   if [[ $TEACH == 1 || $ROBOT == fr3 ]]; then OUT="$ROOT/results/${NAME}_$CONTROLLER"; else OUT="$ROOT/results/demo_$CONTROLLER"; fi
@@ -153,7 +160,7 @@ if [[ $ROBOT == fr3 ]]; then   # franka_ros2's and realsense2_camera's names (co
   TOPICS="['/franka/joint_states','/joint_states','/effort_controller/commands','/camera/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/scalars','/clhbvs/reference','/clhbvs/scene/corners','/clhbvs/scene/plane_normal','/clhbvs/scene/plane_offset','/clhbvs/markers','/clhbvs/calibration_health','/ground_truth/camera_pose','/ground_truth/tag_corners','/ground_truth/scenario','/clock']"
 fi
 start=$(date +%s.%N)
-echo "demo_sim: $CONTROLLER-HBVS on $ROBOT ($PLANT plant), scenario $NAME, $DURATION s sim, $MODE, ROS_DOMAIN_ID=$ROS_DOMAIN_ID, discovery $ROS_AUTOMATIC_DISCOVERY_RANGE -> $OUT"
+echo "demo_sim: $CONTROLLER-HBVS on $ROBOT ($PLANT plant, $CAMERA camera), scenario $NAME, $DURATION s sim, $MODE, ROS_DOMAIN_ID=$ROS_DOMAIN_ID, discovery $ROS_AUTOMATIC_DISCOVERY_RANGE -> $OUT"
 start_node "$OUT/logs/feature_node.log" feature_node --ros-args --params-file "$PARAMS/feature_node.yaml" \
   "${WINDOW[@]}"
 start_node "$OUT/logs/homography_node.log" homography_node --ros-args --params-file "$PARAMS/homography_node.yaml"
@@ -164,6 +171,7 @@ start_node "$OUT/logs/controller_node.log" controller_node --ros-args --params-f
 start_node "$OUT/logs/sim_bridge.log" sim_bridge --ros-args --params-file "$PARAMS/sim_bridge.yaml" \
   -p "mode:=$MODE" -p wait_for_subscribers:=2 -p wait_in_realtime:=true "${ENCODING[@]}" \
   -p "joint_armature:=$ARMATURE" -p lockstep_timeout_s:=10.0 -p "plant:=$PLANT" \
+  -p "camera_model:=$CAMERA" \
   -p "wait_for_publishers:=['/homography/points','/features/corners','/clhbvs/scalars']"
 STOP=$(python -c "print(float('$DURATION'))")
 node_cmd recorder

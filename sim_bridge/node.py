@@ -34,6 +34,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
+from clhbvs_ros.core.camera_model import blur_exposure_s
 from clhbvs_ros.nodes.cdr import CdrError, clock, JointStateSerializer, parse_float64_multiarray
 from clhbvs_ros.lib.paths import config_path
 from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run
@@ -114,6 +115,10 @@ PARAMETERS = {
     "plant": ("ideal", "plant of the scenario (core.plant): ideal (the paper's), realistic "
               "(rotor inertia, Gaz 2019 friction, joint-state noise and quantisation, "
               "60 +- 10 ms camera latency) or a name of its plant: section"),
+    "camera_model": ("", "camera model of the scenario (core.camera_model): ideal (the "
+                     "paper's pinhole), realistic (Brown-Conrady distortion published in "
+                     "CameraInfo D, sensor noise, 10 ms exposure blur) or a name of its "
+                     "camera.models; empty: the scenario's camera.model"),
     "fault_start_s": (-1.0, "fault injection window start [s sim time] (< 0: no faults)"),
     "fault_duration_s": (0.0, "fault injection window length [s]"),
     "fault_occlude": (False, "in the window: black images (tag occluded)"),
@@ -201,6 +206,10 @@ class SimBridge(Node):
             self.plant = self.scenario.plant(p["plant"])
         except ScenarioError as exc:
             raise ParameterError(f"parameter plant: {exc}") from None
+        try:
+            self.camera = self.scenario.camera(p["camera_model"] or None)
+        except ScenarioError as exc:
+            raise ParameterError(f"parameter camera_model: {exc}") from None
         self.plant_rng = np.random.default_rng([0, 1919])    # frame latency jitter
         try:
             self.phys = BridgePhysics(self.scenario, p["gravity_compensated_by_robot"],
@@ -301,7 +310,8 @@ class SimBridge(Node):
         self.get_logger().info(
             f"sim_bridge: mode={p['mode']}, scenario={path}, camera {self.camera_rate_hz} Hz "
             f"{p['image_encoding']}, gravity_compensated_by_robot="
-            f"{p['gravity_compensated_by_robot']}, plant={self.plant.name}")
+            f"{p['gravity_compensated_by_robot']}, plant={self.plant.name}, "
+            f"camera={self.camera.name}")
 
     @staticmethod
     def _check_parameters(p):
@@ -567,7 +577,7 @@ class SimBridge(Node):
         info.header.frame_id = self.p["camera_frame"]
         info.width, info.height = W, H
         info.distortion_model = "plumb_bob"
-        info.d = [0.0] * 5
+        info.d = self.camera.distortion.tolist()       # k1 k2 p1 p2 k3 of the lens
         info.k = K.ravel().tolist()
         info.r = np.eye(3).ravel().tolist()
         info.p = np.hstack([K, np.zeros((3, 1))]).ravel().tolist()
@@ -606,6 +616,7 @@ class SimBridge(Node):
         # serialized template with the stamp written in
         from clhbvs_ros.nodes.image_cdr import ImageSerializer
         from .physics import grey
+        lens_and_sensor = self.camera.image_pipeline(self.scenario.K, (W, H))
         image_cdr = ImageSerializer(self.p["camera_frame"], H, W, self.p["image_encoding"],
                                     W * (1 if mono else 3))
         n_frame = 0
@@ -627,6 +638,7 @@ class SimBridge(Node):
             dropped = fault and int(n_frame * drop) > int((n_frame - 1) * drop)
             if mono:
                 img = grey(img)
+            img = lens_and_sensor(img)            # distortion (remap), sensor noise
             stamp = self._stamp(t)
             latency = self.plant.frame_latency(self.plant_rng)   # capture to delivery
             msg = image_cdr.serialize(stamp.sec, stamp.nanosec, np.ascontiguousarray(img))
@@ -706,7 +718,7 @@ class SimBridge(Node):
             raise ConfigError(self.camera_error)
         lockstep = self.p["mode"] == "lockstep"
         freerun = self.p["mode"] == "freerun"
-        blur_n = int(round(self.plant.exposure_s / self.phys.dt))
+        blur_n = int(round(blur_exposure_s(self.plant, self.camera) / self.phys.dt))
         history = collections.deque(maxlen=blur_n + 1)
         log = self.get_logger()
         wall0 = time.monotonic()

@@ -17,6 +17,7 @@ import numpy as np
 
 from . import homography
 from .baselines import BASELINES
+from .camera_model import blur_exposure_s
 from .cl_hbvs import CLHBVSController, Gains
 from .cramer_rao import CramerRaoBound
 from .geometry import project, rotation_error
@@ -119,6 +120,9 @@ class OfflineSimulation:
         tick (CL-HBVS / Ad-HBVS; off: the paper's zero-order hold).
     friction_compensation : add the Gaz 2019 friction model at the measured velocity to
         the command (CL-HBVS / Ad-HBVS).
+    camera : :class:`~clhbvs_ros.core.camera_model.CameraModel` (lens distortion, sensor
+        noise, exposure) applied to the projected corners as the feature pipeline sees them
+        (distorted, noisy, undistorted with D); None: the scenario's ``camera.model``.
     learning_law : :class:`~clhbvs_ros.core.learning_law.LearningLaw` of CL-HBVS / Ad-HBVS
         (default: the paper's). With pixel noise, the Cramer-Rao bound of b_x from the
         images so far is recorded beside the error (series ``z_crb``, ``x_crb``).
@@ -128,7 +132,8 @@ class OfflineSimulation:
     def __init__(self, scenario, controller="cl", camera_rate_hz=None, pixel_noise=0.0,
                  seed=0, record_every=10, torque_limits=False, vision_delay_s=0.0,
                  switch_ramp_s=0.0, baseline_lambda=1.0, depth_scale=1.0, plant=None,
-                 latency_compensation=False, friction_compensation=False, learning_law=None):
+                 latency_compensation=False, friction_compensation=False, learning_law=None,
+                 camera=None):
         if controller not in CONTROLLERS:
             raise ValueError(f"unknown controller {controller!r} (expected one of "
                              f"{', '.join(CONTROLLERS)})")
@@ -152,6 +157,7 @@ class OfflineSimulation:
             if torque_limits else None
         self.plant = IDEAL if plant is None else plant
         self.plant.apply_to_model(self.mj_model)
+        self.camera = scenario.camera() if camera is None else camera
         self.plant_seed = seed
         self.vision_delay_s = self.plant.camera_latency_s if vision_delay_s is None \
             else float(vision_delay_s)
@@ -192,7 +198,7 @@ class OfflineSimulation:
         c_x = self.sc.corners_world @ c_R_b.T + c_t_b
         if np.any(c_x[:, 2] <= 0.0):
             raise ValueError(f"reference {name}: tag behind the camera")
-        p_r = project(self.sc.K, c_x)
+        p_r = project(self.sc.true_K, c_x)       # the real camera's image
         n = np.cross(c_x[1] - c_x[0], c_x[2] - c_x[0])
         n /= np.linalg.norm(n)
         if n @ c_x[0] < 0.0:
@@ -234,6 +240,7 @@ class OfflineSimulation:
         """
         sc, ctl, m, d = self.sc, self.controller, self.mj_model, self.mj_data
         K, fi = sc.K, self.sc.feature_index
+        K_true = sc.true_K                     # the real camera's (K: the controller's)
         mujoco.mj_resetData(m, d)
         d.qpos[:] = sc.q0
         mujoco.mj_forward(m, d)
@@ -279,7 +286,9 @@ class OfflineSimulation:
         due = []                       # (arrival tick, capture tick, capture time, points, R)
         plant = self.plant
         plant_rng = np.random.default_rng([self.plant_seed, 19])
-        blur_n = int(round(plant.exposure_s / self.dt))
+        camera = self.camera
+        camera_rng = np.random.default_rng([self.plant_seed, 2331])
+        blur_n = int(round(blur_exposure_s(plant, camera) / self.dt))
         q_hist = np.tile(d.qpos, (blur_n + 1, 1)) if blur_n else None
         blur_data = mujoco.MjData(m) if blur_n else None
         wall0 = time.perf_counter()
@@ -301,7 +310,8 @@ class OfflineSimulation:
                 mujoco.mj_kinematics(m, d)          # poses lag qpos after mj_step
                 c_R_b, c_t_b = self.camera_pose_true()
                 c_x = sc.corners_world @ c_R_b.T + c_t_b
-                p_all = project(K, c_x) if not blur_n else self._blurred(q_hist, blur_data)
+                p_all = project(K_true, c_x) if not blur_n else self._blurred(q_hist, blur_data)
+                p_all = camera.measure_corners(K_true, p_all, camera_rng)   # lens, noise
                 if self.pixel_noise > 0.0:
                     p_all = p_all + self.rng.normal(0.0, self.pixel_noise, p_all.shape)
                 in_view = bool(np.all(c_x[:, 2] > 0) and np.all(p_all >= 0)
@@ -371,7 +381,7 @@ class OfflineSimulation:
                 mujoco.mj_kinematics(m, d)
                 c_R_b_now, c_t_b_now = self.camera_pose_true()
                 c_xq = c_R_b_now @ sc.x_true + c_t_b_now
-                S["u_err_true"][i], S["v_err_true"][i] = project(K, c_xq) - ref.p_r[fi]
+                S["u_err_true"][i], S["v_err_true"][i] = project(K_true, c_xq) - ref.p_r[fi]
                 S["alpha_true"][i] = ref.z_r / c_xq[2]
                 S["rot_err_true"][i] = np.linalg.norm(
                     rotation_error(c_R_b_now @ ref.c_R_b.T))
@@ -433,7 +443,7 @@ class OfflineSimulation:
             mujoco.mj_kinematics(self.mj_model, data)
             b_R_e = data.xmat[self.flange_id].reshape(3, 3)
             c_R_b, c_t_b = self.mount_true.world_in_camera(b_R_e, data.xpos[self.flange_id])
-            acc = acc + project(sc.K, sc.corners_world @ c_R_b.T + c_t_b)
+            acc = acc + project(sc.true_K, sc.corners_world @ c_R_b.T + c_t_b)
         return acc / picks.size
 
     def _derive(self, S, R_e, t_e, dq, e_v, e_w):

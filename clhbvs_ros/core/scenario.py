@@ -10,6 +10,7 @@ import os
 
 import numpy as np
 
+from .camera_model import CameraModelError, parse_cameras
 from .cl_hbvs import Gains
 from .plant import parse_plants, PlantError
 from .robot_model import PACKAGE_MODELS, resolve_model_path
@@ -49,12 +50,21 @@ class Scenario:
     # servos with e_R_c, e_t_c (a calibrated or deliberately wrong hand-eye)
     true_e_R_c: np.ndarray = None
     true_e_t_c: np.ndarray = None
+    # the simulated camera (core.camera_model): camera.model selects one of cameras
+    # (built-ins ideal, realistic, and the file's camera.models)
+    camera_model: str = "ideal"
+    cameras: dict = None
+    # the simulated camera's real intrinsics (default: K, the controller's): the sensitivity
+    # study (clhbvs_ros.sweep calibration_error) perturbs K and keeps the truth here
+    true_K: np.ndarray = None
 
     def __post_init__(self):
         if self.true_e_R_c is None:
             self.true_e_R_c = self.e_R_c
         if self.true_e_t_c is None:
             self.true_e_t_c = self.e_t_c
+        if self.true_K is None:
+            self.true_K = self.K
 
     def plant(self, name):
         """Return the :class:`~clhbvs_ros.core.plant.Plant` called ``name``.
@@ -66,6 +76,19 @@ class Scenario:
             raise ScenarioError(f"plant {name!r} is not defined (known: "
                                 f"{', '.join(sorted(plants))})")
         return plants[name]
+
+    def camera(self, name=None):
+        """Return the :class:`~clhbvs_ros.core.camera_model.CameraModel` called ``name``.
+
+        ``None``: the scenario's ``camera.model``; ``ideal``, ``realistic`` or one of the
+        file's ``camera.models``.
+        """
+        cameras = self.cameras if self.cameras is not None else parse_cameras(None)
+        name = self.camera_model if name is None else name
+        if name not in cameras:
+            raise ScenarioError(f"camera model {name!r} is not defined (known: "
+                                f"{', '.join(sorted(cameras))})")
+        return cameras[name]
 
     @property
     def x_true(self):
@@ -226,6 +249,16 @@ def parse_scenario(data, base_dir="."):
     if "true_flange_T_camera" in s["camera"]:
         scenario.true_e_R_c = _rotation(s, "camera.true_flange_T_camera.R")
         scenario.true_e_t_c = _vector(s, "camera.true_flange_T_camera.t", 3)
+    try:
+        scenario.cameras = parse_cameras(s["camera"].get("models"))
+        scenario.camera_model = str(s["camera"].get("model", "ideal"))
+        scenario.camera().check_lens(K, scenario.image_size)
+        for cam in scenario.cameras.values():
+            cam.check_lens(K, scenario.image_size)
+    except CameraModelError as exc:
+        raise ScenarioError(str(exc)) from None
+    except ScenarioError as exc:
+        raise ScenarioError(f"field 'camera.model': {exc}") from None
     if scenario.switch_period_s < 1.0 / scenario.camera_rate_hz:
         raise ScenarioError(f"field 'schedule.switch_period_s' = {scenario.switch_period_s:g} "
                             f"s is shorter than one camera frame (1 / camera.rate_hz = "
