@@ -49,7 +49,14 @@ SIM_OPTIONS = {"pixel_noise_px": "pixel_noise", "vision_delay_s": "vision_delay_
                "latency_compensation": "latency_compensation",
                "friction_compensation": "friction_compensation"}
 GAIN_KEYS = ("K_d", "K_p", "K_omega", "Gamma", "kappa", "rho", "T_e", "tau_d")
-FACTOR_KEYS = ("controller",) + tuple(SIM_OPTIONS) + GAIN_KEYS
+FACTOR_KEYS = ("controller",) + tuple(SIM_OPTIONS) + GAIN_KEYS + ("calibration_error",)
+# calibration_error levels: "none" or "KIND=VALUE[,KIND=VALUE]": the controller's belief is
+# perturbed, the plant keeps the truth (scenario true_flange_T_camera, true_K)
+CALIBRATION_KINDS = ("rotation_deg", "translation_mm", "K_pct")
+#: fixed directions of the perturbations (unit vectors): the hand-eye rotation's axis in the
+#: camera frame, the translation's direction in the flange frame
+CALIBRATION_AXIS = np.array([1.0, -1.0, 0.5]) / 1.5
+CALIBRATION_DIRECTION = np.array([1.0, 1.0, 1.0]) / math.sqrt(3.0)
 VIEW_MARGIN_PX = 20.0          # a drawn start keeps every tag corner this far inside the image
 MAX_DRAWS = 10000
 RESULT_COLUMNS = (
@@ -119,8 +126,56 @@ def _factor_value(key, value, field):
         return _num(field, value, minimum=0.0)
     if key in ("baseline_lambda", "depth_scale", "rho", "T_e", "tau_d"):
         return _num(field, value, positive=True)
+    if key == "calibration_error":
+        parse_calibration_error(value, field)
+        return value
     raise StudyError(f"{field}: unknown factor {key!r} (expected one of "
                      f"{', '.join(FACTOR_KEYS)})")
+
+
+def parse_calibration_error(level, field="calibration_error"):
+    """Return {kind: value} of a calibration_error level ('none', 'rotation_deg=2', ...)."""
+    if not isinstance(level, str) or not level.strip():
+        _fail_field(field, "expected 'none' or KIND=VALUE[,KIND=VALUE] with KIND one of "
+                    + ", ".join(CALIBRATION_KINDS), level)
+    if level.strip() == "none":
+        return {}
+    out = {}
+    for part in level.split(","):
+        kind, sep, value = part.partition("=")
+        kind = kind.strip()
+        if not sep or kind not in CALIBRATION_KINDS or kind in out:
+            _fail_field(field, "expected 'none' or KIND=VALUE[,KIND=VALUE] with KIND one of "
+                        + ", ".join(CALIBRATION_KINDS), level)
+        out[kind] = _num(field, value.strip())
+        if kind == "K_pct" and out[kind] <= -100.0:
+            _fail_field(field, "K_pct must be > -100", level)
+    return out
+
+
+def perturb_calibration(sc, level):
+    """Return ``sc`` whose controller believes a wrong hand-eye / K; the plant keeps the truth.
+
+    ``rotation_deg``: e_R_c of the belief is the true one turned by that angle about
+    CALIBRATION_AXIS (camera frame); ``translation_mm``: e_t_c moved along
+    CALIBRATION_DIRECTION (flange frame); ``K_pct``: both focal lengths scaled by
+    1 + K_pct / 100.
+    """
+    from dataclasses import replace
+    err = parse_calibration_error(level)
+    if not err:
+        return sc
+    a = CALIBRATION_AXIS / np.linalg.norm(CALIBRATION_AXIS)
+    th = math.radians(err.get("rotation_deg", 0.0))
+    A = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    R = np.eye(3) + math.sin(th) * A + (1.0 - math.cos(th)) * A @ A     # Rodrigues
+    K = sc.true_K.copy()
+    K[0, 0] *= 1.0 + err.get("K_pct", 0.0) / 100.0
+    K[1, 1] *= 1.0 + err.get("K_pct", 0.0) / 100.0
+    return replace(sc, e_R_c=sc.true_e_R_c @ R,
+                   e_t_c=sc.true_e_t_c + 1e-3 * err.get("translation_mm", 0.0)
+                   * CALIBRATION_DIRECTION, K=K, true_e_R_c=sc.true_e_R_c,
+                   true_e_t_c=sc.true_e_t_c, true_K=sc.true_K)
 
 
 def _sim_supports(argument):
@@ -399,6 +454,8 @@ def run_one(spec, scenario_text, scenario_dir, duration, fixed):
                                          float(v)) for k, v in opts.items() if k in GAIN_KEYS})
         sc = replace(sc, q0=sc.q0 + np.asarray(d["dq0"]), x_hat0=np.asarray(d["x_hat0"]),
                      gains=gains)
+        if "calibration_error" in opts:
+            sc = perturb_calibration(sc, opts["calibration_error"])
         kwargs = {SIM_OPTIONS[k]: v for k, v in opts.items() if k in SIM_OPTIONS}
         if "plant" in kwargs:                       # a name of the scenario's plants
             if _sim_supports("plant"):
@@ -694,6 +751,49 @@ def write_plots(study, rows, out_dir):
     fig.suptitle(f"{study.name}: error distributions (empirical CDFs)")
     fig.tight_layout()
     fig.savefig(os.path.join(out_dir, "errors.png"), dpi=90)
+    plt.close(fig)
+    if len(study.grid.get("calibration_error", ())) > 1:
+        write_sensitivity_plot(study, rows, out_dir)
+
+
+def write_sensitivity_plot(study, rows, out_dir):
+    """sensitivity.png: median final |z_hat - z| and pose error per calibration error."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    ctls = list(dict.fromkeys(r["controller"] for r in rows))
+    kinds = [k for k in CALIBRATION_KINDS
+             if any(k in parse_calibration_error(v) for v in study.grid["calibration_error"])]
+    units = {"rotation_deg": "hand-eye rotation error [deg]",
+             "translation_mm": "hand-eye translation error [mm]", "K_pct": "focal length error [%]"}
+    metrics = (("final_depth_err_mm", "final |z_hat - z| [mm]"),
+               ("final_pos_err_cm", "final camera position error [cm]"))
+    fig, axes = plt.subplots(len(metrics), len(kinds), figsize=(4.2 * len(kinds), 6.4),
+                             squeeze=False)
+    for j, kind in enumerate(kinds):
+        for i, (key, title) in enumerate(metrics):
+            ax = axes[i][j]
+            for c in ctls:
+                pts = []
+                for r in rows:
+                    err = parse_calibration_error(r["calibration_error"])
+                    if r["controller"] != c or r["status"] != "ok" or set(err) - {kind}:
+                        continue
+                    pts.append((err.get(kind, 0.0), _f(r, key)))
+                xs = sorted({x for x, _ in pts})
+                ys = [np.nanmedian([y for x2, y in pts if x2 == x]) for x in xs]
+                if xs and np.any(np.isfinite(ys)):
+                    ax.plot(xs, np.maximum(ys, 1e-4), "o-", label=label_of(c))
+            ax.set_yscale("log")
+            ax.set_xlabel(units[kind])
+            ax.set_ylabel(title)
+            ax.grid(True, alpha=0.3)
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=7)
+    fig.suptitle(f"{study.name}: what calibration errors cost (median over samples; "
+                 f"values <= 1e-4 drawn at 1e-4)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(os.path.join(out_dir, "sensitivity.png"), dpi=80)
     plt.close(fig)
 
 
