@@ -75,7 +75,7 @@ def plot_residuals(cal, path):
     ax.set_xlabel("view")
     ax.set_ylabel("RMS corner reprojection error [px]")
     ax.set_title("hand-eye residuals per view (tag pose fitted per method)")
-    ax.legend(fontsize=7, ncol=3)
+    ax.legend(fontsize=7, ncol=3, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
