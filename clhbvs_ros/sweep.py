@@ -765,7 +765,8 @@ def write_sensitivity_plot(study, rows, out_dir):
     kinds = [k for k in CALIBRATION_KINDS
              if any(k in parse_calibration_error(v) for v in study.grid["calibration_error"])]
     units = {"rotation_deg": "hand-eye rotation error [deg]",
-             "translation_mm": "hand-eye translation error [mm]", "K_pct": "focal length error [%]"}
+             "translation_mm": "hand-eye translation error [mm]",
+             "K_pct": "focal length error [%]"}
     metrics = (("final_depth_err_mm", "final |z_hat - z| [mm]"),
                ("final_pos_err_cm", "final camera position error [cm]"))
     fig, axes = plt.subplots(len(metrics), len(kinds), figsize=(4.2 * len(kinds), 6.4),

@@ -28,7 +28,7 @@ VARIANTS = ("ideal", "distortion", "noise", "blur", "realistic")
 
 
 def cameras():
-    """name -> CameraModel: the ideal camera, each realistic effect alone, all together."""
+    """Return name -> CameraModel: the ideal camera, each realistic effect alone, all."""
     from dataclasses import replace
     from clhbvs_ros.core.camera_model import IDEAL_CAMERA, REALISTIC_CAMERA as R
     return {"ideal": IDEAL_CAMERA,
@@ -104,8 +104,8 @@ def noise_gain(sc, sigma=4.0, n=30, seed=1):
         q = sc.references[name] + rng.normal(0.0, 0.02, 7)
         gray = cv2.cvtColor(render.render(q), cv2.COLOR_RGB2GRAY)
         clean = ex.extract(gray)
-        apply = CameraModel(name="n", noise_sigma=sigma).image_pipeline(sc.K, sc.image_size,
-                                                                         seed=seed)
+        noisy = CameraModel(name="n", noise_sigma=sigma)
+        apply = noisy.image_pipeline(sc.K, sc.image_size, seed=seed)
         dev += [ex.extract(apply(gray)) - clean for _ in range(n)]
     render.close()
     return float(np.std(np.array(dev))) / sigma

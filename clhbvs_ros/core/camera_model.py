@@ -247,5 +247,5 @@ def parse_cameras(section):
 
 
 def blur_exposure_s(plant, camera):
-    """The exposure a frame integrates over [s]: the longer of the plant's and the camera's."""
+    """Return the exposure a frame integrates over [s]: the plant's or the camera's, longer."""
     return max(float(getattr(plant, "exposure_s", 0.0)), camera.exposure_s)
