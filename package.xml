@@ -26,6 +26,7 @@
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <!-- rosdep pip keys: docs/install.md skips them in `rosdep install` and installs the
        versions of scripts/constraints.txt into the workspace's virtual environment. -->
   <exec_depend>python3-mujoco-pip</exec_depend>

@@ -50,6 +50,7 @@ setup(
             "recorder = clhbvs_ros.nodes.recorder:main",
             "guard = clhbvs_ros.nodes.guard_node:main",
             "bag_recover = clhbvs_ros.bag_recover:main_cli",
+            "calibrate_hand_eye = clhbvs_ros.calibrate_hand_eye:main_cli",
         ],
     },
 )

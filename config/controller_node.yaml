@@ -39,6 +39,7 @@ controller_node:
     commands_topic: /effort_controller/commands
     joint_states_topic: /joint_states
     base_frame: panda_link0
+    tag_side_m: 0.116592                 # the calibration health check's known side
     executor: events                     # rclpy EventsExecutor; or single_threaded
     # simulation: arm at the first measurement (the default demo); a real robot starts
     # disarmed and is armed on /controller_node/arm (config/fr3: false; run_robot.sh)

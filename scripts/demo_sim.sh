@@ -12,6 +12,7 @@ usage() {
 Usage: bash scripts/demo_sim.sh [--scenario FILE] [--controller cl|ad] [--duration S]
                                 [--out DIR] [--realtime] [--network] [--plant ideal|realistic]
                                 [--learning-law L] [--gains FILE] [--occlude ID:T0:DURATION ...]
+                                [--camera ideal|realistic]
   --scenario FILE   a scenario YAML (config/scenarios/*.yaml): its references are taught in
                     simulation into DIR/references, the nodes' parameter files written from
                     it into DIR/params, its schedule run. Default: the paper's scenario with
@@ -43,6 +44,10 @@ Usage: bash scripts/demo_sim.sh [--scenario FILE] [--controller cl|ad] [--durati
   --occlude ID:T0:D hide tag ID (a tag id, or Q_TAG: the tag that holds Q) from sim time T0
                     for D seconds in the bridge's images (repeatable; on top of the
                     scenario's occlusions: section, docs/scenarios.md#occlusions)
+  --camera NAME     the bridge's camera model (core.camera_model, docs/scenarios.md): ideal
+                    (the paper's pinhole) or realistic (Brown-Conrady distortion published in
+                    CameraInfo D and undistorted by feature_node, sensor noise, 10 ms motion
+                    blur), or one of the scenario's camera.models; default: its camera.model
   --network         let other machines reach the nodes (ROS_AUTOMATIC_DISCOVERY_RANGE=
                     SUBNET); default LOCALHOST, on a private ROS_DOMAIN_ID (docs/security.md)
 Leaves DIR with bag/, fig5.png, run.csv, table.md (Table II analog from the run's own
@@ -56,6 +61,7 @@ LAW=paper
 FIRST_RUN=0; TORQUE_SCALE=0.3; KILL_AT=""
 GAINS=""
 OCCLUDE=()
+CAMERA=""
 # Options: one case each; a new option sets a variable here and is used below.
 while [[ $# -gt 0 ]]; do
   case "$1" in
@@ -76,6 +82,7 @@ while [[ $# -gt 0 ]]; do
     --occlude) [[ "${2:-}" =~ ^[A-Za-z0-9_]+:[0-9.]+:[0-9.]+$ ]] ||
         die "--occlude must be ID:T0:DURATION (e.g. Q_TAG:8:2), got '${2:-}'"
       OCCLUDE+=("'$2'"); shift 2 ;;
+    --camera) CAMERA="${2:-}"; [[ -n "$CAMERA" ]] || die "--camera needs a name"; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) die "unknown option '$1' (see --help)" ;;
   esac
@@ -123,12 +130,13 @@ from clhbvs_ros.core.scenario import load_scenario, ScenarioError
 try:
     s = load_scenario(sys.argv[1])
     p = s.plant(sys.argv[2])
+    c = s.camera(sys.argv[3] or None)
 except ScenarioError as exc:
     sys.exit(f'demo_sim: error: {exc}')
 print(s.name, s.switch_period_s * len(s.sequence),
-      p.camera_latency_s + p.camera_latency_jitter_s,
-      str(p.compensations()['friction_compensation']).lower())" "$SCENARIO" "$PLANT") || exit 2
-read -r NAME SCHEDULE_S PLANT_LATENCY_S PLANT_FRICTION_COMP <<<"$info"
+      p.camera_latency_s + p.camera_latency_jitter_s, c.name,
+      str(p.compensations()['friction_compensation']).lower())" "$SCENARIO" "$PLANT" "$CAMERA") || exit 2
+read -r NAME SCHEDULE_S PLANT_LATENCY_S CAMERA PLANT_FRICTION_COMP <<<"$info"
 DURATION="${DURATION:-$SCHEDULE_S}"
 if [[ -z "$OUT" ]]; then
   if [[ $TEACH == 1 || $ROBOT == fr3 ]]; then OUT="$ROOT/results/${NAME}_$CONTROLLER"; else OUT="$ROOT/results/demo_$CONTROLLER"; fi
@@ -200,7 +208,7 @@ ENCODING=(-p image_encoding:=mono8); [[ $ROBOT == fr3 ]] && ENCODING=()
 WINDOW=(-p detection_window:=false); [[ $MODE == realtime ]] && WINDOW=(-p detection_window:=true)
 ARMATURE="[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"
 [[ $MODE == realtime ]] && ARMATURE="[0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1]"
-TOPICS="['/joint_states','/effort_controller/commands','/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/homography/used_points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/scalars','/clhbvs/reference','/clhbvs/scene/corners','/clhbvs/scene/plane_normal','/clhbvs/scene/plane_offset','/clhbvs/markers','/ground_truth/camera_pose','/ground_truth/tag_corners','/ground_truth/scenario','/clock']"
+TOPICS="['/joint_states','/effort_controller/commands','/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/homography/used_points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/calibration_health','/clhbvs/scalars','/clhbvs/reference','/clhbvs/scene/corners','/clhbvs/scene/plane_normal','/clhbvs/scene/plane_offset','/clhbvs/markers','/ground_truth/camera_pose','/ground_truth/tag_corners','/ground_truth/scenario','/clock']"
 OCCLUSIONS=()
 if [[ ${#OCCLUDE[@]} -gt 0 ]]; then
   OCCLUSIONS=(-p "occlusions:=[$(IFS=,; echo "${OCCLUDE[*]}")]")
@@ -208,7 +216,7 @@ fi
 RECORDER_ARGS=()
 if [[ $ROBOT == fr3 ]]; then   # franka_ros2's and realsense2_camera's names (config/fr3/recorder.yaml)
   RECORDER_ARGS=(--params-file "$PARAMS/recorder.yaml")
-  TOPICS="['/franka/joint_states','/joint_states','/effort_controller/commands','/camera/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/homography/used_points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/scalars','/clhbvs/reference','/clhbvs/scene/corners','/clhbvs/scene/plane_normal','/clhbvs/scene/plane_offset','/clhbvs/markers','/ground_truth/camera_pose','/ground_truth/tag_corners','/ground_truth/scenario','/clock']"
+  TOPICS="['/franka/joint_states','/joint_states','/effort_controller/commands','/camera/camera/color/camera_info','/features/corners','/homography/transform','/homography/points','/homography/used_points','/clhbvs/e_v','/clhbvs/e_omega','/clhbvs/x_hat','/clhbvs/calibration_health','/clhbvs/scalars','/clhbvs/reference','/clhbvs/scene/corners','/clhbvs/scene/plane_normal','/clhbvs/scene/plane_offset','/clhbvs/markers','/ground_truth/camera_pose','/ground_truth/tag_corners','/ground_truth/scenario','/clock']"
 fi
 # --robot fr3: the effort controller is inactive at start (the bridge's franka_ros2
 # profile); --first-run runs run_robot.sh's sequence (clhbvs_ros.nodes.sequencer), else the
@@ -223,7 +231,7 @@ elif [[ $ROBOT == fr3 ]]; then
   ARMING=(-p auto_arm:=true); BRIDGE_FR3=(-p effort_controller_active:=true)
 fi
 start=$(date +%s.%N)
-echo "demo_sim: $CONTROLLER-HBVS on $ROBOT ($PLANT plant), scenario $NAME, $DURATION s sim, $MODE, ROS_DOMAIN_ID=$ROS_DOMAIN_ID, discovery $ROS_AUTOMATIC_DISCOVERY_RANGE -> $OUT"
+echo "demo_sim: $CONTROLLER-HBVS on $ROBOT ($PLANT plant, $CAMERA camera), scenario $NAME, $DURATION s sim, $MODE, ROS_DOMAIN_ID=$ROS_DOMAIN_ID, discovery $ROS_AUTOMATIC_DISCOVERY_RANGE -> $OUT"
 start_node "$OUT/logs/feature_node.log" feature_node --ros-args --params-file "$PARAMS/feature_node.yaml" \
   "${WINDOW[@]}"
 start_node "$OUT/logs/homography_node.log" homography_node --ros-args --params-file "$PARAMS/homography_node.yaml"
@@ -242,7 +250,7 @@ start_node "$OUT/logs/sim_bridge.log" sim_bridge --ros-args --params-file "$PARA
   -p "mode:=$MODE" -p wait_for_subscribers:=2 -p wait_in_realtime:=true "${ENCODING[@]}" \
   -p "joint_armature:=$ARMATURE" -p lockstep_timeout_s:=60.0 -p "plant:=$PLANT" \
   -p "wait_for_publishers:=['/homography/points','/features/corners','/clhbvs/scalars']" \
-  "${BRIDGE_FR3[@]}" "${OCCLUSIONS[@]}"
+  -p "camera_model:=$CAMERA" "${BRIDGE_FR3[@]}" "${OCCLUSIONS[@]}"
 SEQ_PID=""
 if [[ $FIRST_RUN == 1 ]]; then
   KILL=(); [[ -n "$KILL_AT" ]] && KILL=(--kill-controller-at "$KILL_AT" --controller-pid "$CONTROLLER_PID")

@@ -111,7 +111,7 @@ def test_hand_eye_error_moves_the_camera_not_the_controller(paper):
     exact = OfflineSimulation(paper, "cl")
     moved = OfflineSimulation(paper, "cl", hand_eye_error=([0.0087, 0, 0], [0.001, 0, 0]))
     assert moved.mount.e_t_c.tolist() == exact.mount.e_t_c.tolist()
-    assert abs(moved.true_mount.e_t_c[0] - exact.mount.e_t_c[0] - 0.001) < 1e-12
+    assert abs(moved.mount_true.e_t_c[0] - exact.mount.e_t_c[0] - 0.001) < 1e-12
     # the taught reference images come from the true camera
     ref_exact, ref_moved = exact.references["pose1"], moved.references["pose1"]
     assert 1.0 < abs(ref_moved.p_r - ref_exact.p_r).max() < 20.0

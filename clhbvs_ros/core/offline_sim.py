@@ -18,9 +18,11 @@ import numpy as np
 from . import homography
 from .board import BoardTracker, hidden_tags
 from .baselines import BASELINES
+from .camera_model import blur_exposure_s
 from .cl_hbvs import CLHBVSController, Gains
 from .cramer_rao import CramerRaoBound
 from .geometry import project, rotation_error, rotation_from_axis_angle
+from .health import tag_shape
 from .latency import LatencyCompensator
 from .learning_law import ie_reached, LearningLaw
 from .limits import TorqueLimiter
@@ -119,6 +121,9 @@ class OfflineSimulation:
         tick (CL-HBVS / Ad-HBVS; off: the paper's zero-order hold).
     friction_compensation : add the Gaz 2019 friction model at the measured velocity to
         the command (CL-HBVS / Ad-HBVS).
+    camera : :class:`~clhbvs_ros.core.camera_model.CameraModel` (lens distortion, sensor
+        noise, exposure) applied to the projected corners as the feature pipeline sees them
+        (distorted, noisy, undistorted with D); None: the scenario's ``camera.model``.
     learning_law : :class:`~clhbvs_ros.core.learning_law.LearningLaw` of CL-HBVS / Ad-HBVS
         (default: the paper's). With pixel noise, the Cramer-Rao bound of b_x from the
         images so far is recorded beside the error (series ``z_crb``, ``x_crb``).
@@ -132,7 +137,7 @@ class OfflineSimulation:
                  seed=0, record_every=10, torque_limits=False, vision_delay_s=0.0,
                  switch_ramp_s=0.0, baseline_lambda=1.0, depth_scale=1.0, plant=None,
                  latency_compensation=False, friction_compensation=False, learning_law=None,
-                 hand_eye_error=None):
+                 hand_eye_error=None, camera=None):
         if controller not in CONTROLLERS:
             raise ValueError(f"unknown controller {controller!r} (expected one of "
                              f"{', '.join(CONTROLLERS)})")
@@ -156,6 +161,7 @@ class OfflineSimulation:
             if torque_limits else None
         self.plant = IDEAL if plant is None else plant
         self.plant.apply_to_model(self.mj_model)
+        self.camera = scenario.camera() if camera is None else camera
         self.plant_seed = seed
         self.vision_delay_s = self.plant.camera_latency_s if vision_delay_s is None \
             else float(vision_delay_s)
@@ -165,12 +171,14 @@ class OfflineSimulation:
         self.dt = float(self.mj_model.opt.timestep)
         self.flange_id = self.mj_model.body(scenario.ee_frame).id
         self.robot = RobotModel(scenario.model_path, scenario.ee_frame)
-        self.mount = CameraMount(scenario.e_R_c, scenario.e_t_c)     # the controller's
-        self.true_mount = self.mount                                   # the camera's
+        self.mount = CameraMount(scenario.e_R_c, scenario.e_t_c)          # the controller's
+        # the camera's: the scenario's true mount (camera.true_flange_T_camera, default the
+        # controller's), moved by hand_eye_error = (rotation vector [rad], translation [m])
+        self.mount_true = CameraMount(scenario.true_e_R_c, scenario.true_e_t_c)
         if hand_eye_error is not None:
             rvec, dt_m = (np.asarray(v, dtype=float).reshape(3) for v in hand_eye_error)
-            self.true_mount = CameraMount(scenario.e_R_c @ rotation_from_axis_angle(rvec),
-                                          scenario.e_t_c + dt_m)
+            self.mount_true = CameraMount(scenario.true_e_R_c @ rotation_from_axis_angle(rvec),
+                                          scenario.true_e_t_c + dt_m)
         self.kinematic = controller in BASELINES
         self.depth_scale = float(depth_scale)
         if self.kinematic:
@@ -189,7 +197,7 @@ class OfflineSimulation:
         """(c_R_b, c_t_b) from MuJoCo's current kinematics (ground truth)."""
         d = self.mj_data
         b_R_e = d.xmat[self.flange_id].reshape(3, 3)
-        return self.true_mount.world_in_camera(b_R_e, d.xpos[self.flange_id])
+        return self.mount_true.world_in_camera(b_R_e, d.xpos[self.flange_id])
 
     def teach(self, name, q):
         """Teach a reference image by placing the arm at q (teach by showing)."""
@@ -200,7 +208,7 @@ class OfflineSimulation:
         c_x = self.sc.corners_world @ c_R_b.T + c_t_b
         if np.any(c_x[:, 2] <= 0.0):
             raise ValueError(f"reference {name}: tag behind the camera")
-        p_r = project(self.sc.K, c_x)
+        p_r = project(self.sc.true_K, c_x)       # the real camera's image
         n = np.cross(c_x[1] - c_x[0], c_x[2] - c_x[0])
         n /= np.linalg.norm(n)
         if n @ c_x[0] < 0.0:
@@ -242,6 +250,7 @@ class OfflineSimulation:
         """
         sc, ctl, m, d = self.sc, self.controller, self.mj_model, self.mj_data
         K, fi = sc.K, self.sc.feature_index
+        K_true = sc.true_K                     # the real camera's (K: the controller's)
         mujoco.mj_resetData(m, d)
         d.qpos[:] = sc.q0
         mujoco.mj_forward(m, d)
@@ -253,7 +262,8 @@ class OfflineSimulation:
         rec = self.record_every
         n_rec = n_ticks // rec + 1
         keys = ("u_r", "v_r", "alpha", "z_r", "lambda_min", "in_view", "view_margin",
-                "u_err_true", "v_err_true", "rot_err_true", "alpha_true", "ie", "corner_err")
+                "u_err_true", "v_err_true", "rot_err_true", "alpha_true", "ie", "corner_err",
+                "tag_scale_err")
         S = {k: np.full(n_rec, np.nan) for k in keys}
         S["q"] = np.full((n_rec, 7), np.nan)
         S["tau"] = np.full((n_rec, 7), np.nan)
@@ -282,13 +292,15 @@ class OfflineSimulation:
         ref = None
         ref_name = None
         failures = 0
-        corner_err = np.nan
+        corner_err = tag_scale_err = np.nan
         frames = {}                    # capture time -> (in view, p_all, n_r) of a frame
         applied_t = None
         due = []                       # (arrival tick, capture tick, capture time, points, R)
         plant = self.plant
         plant_rng = np.random.default_rng([self.plant_seed, 19])
-        blur_n = int(round(plant.exposure_s / self.dt))
+        camera = self.camera
+        camera_rng = np.random.default_rng([self.plant_seed, 2331])
+        blur_n = int(round(blur_exposure_s(plant, camera) / self.dt))
         q_hist = np.tile(d.qpos, (blur_n + 1, 1)) if blur_n else None
         blur_data = mujoco.MjData(m) if blur_n else None
         wall0 = time.perf_counter()
@@ -311,7 +323,8 @@ class OfflineSimulation:
                 mujoco.mj_kinematics(m, d)          # poses lag qpos after mj_step
                 c_R_b, c_t_b = self.camera_pose_true()
                 c_x = sc.corners_world @ c_R_b.T + c_t_b
-                p_all = project(K, c_x) if not blur_n else self._blurred(q_hist, blur_data)
+                p_all = project(K_true, c_x) if not blur_n else self._blurred(q_hist, blur_data)
+                p_all = camera.measure_corners(K_true, p_all, camera_rng)   # lens, noise
                 if self.pixel_noise > 0.0:
                     p_all = p_all + self.rng.normal(0.0, self.pixel_noise, p_all.shape)
                 in_view = bool(np.all(c_x[:, 2] > 0) and np.all(p_all >= 0)
@@ -370,8 +383,10 @@ class OfflineSimulation:
                                                                         kin_img.b_t_e))
                         corner_err = float(np.linalg.norm(scene.b_x - sc.corners_world,
                                                           axis=1).max())
+                        # calibration health: the learned tag's side vs the known one
+                        tag_scale_err = tag_shape(scene.b_x, sc.tag_side_m).scale_error
                     except ReconstructionError:
-                        corner_err = np.nan
+                        corner_err = tag_scale_err = np.nan
             taus[k] = tau
             if rt.kin is not None:
                 np.maximum(tau_cmd_max, np.abs(tau - rt.kin.g), out=tau_cmd_max)
@@ -394,7 +409,7 @@ class OfflineSimulation:
                 mujoco.mj_kinematics(m, d)
                 c_R_b_now, c_t_b_now = self.camera_pose_true()
                 c_xq = c_R_b_now @ sc.x_true + c_t_b_now
-                S["u_err_true"][i], S["v_err_true"][i] = project(K, c_xq) - ref.p_r[fi]
+                S["u_err_true"][i], S["v_err_true"][i] = project(K_true, c_xq) - ref.p_r[fi]
                 S["alpha_true"][i] = ref.z_r / c_xq[2]
                 S["rot_err_true"][i] = np.linalg.norm(
                     rotation_error(c_R_b_now @ ref.c_R_b.T))
@@ -402,6 +417,7 @@ class OfflineSimulation:
                     S["lambda_min"][i] = ctl.memory.lambda_min
                     S["ie"][i] = float(ie_reached(ctl.memory))
                     S["corner_err"][i] = corner_err
+                    S["tag_scale_err"][i] = tag_scale_err
                 if crb is not None:
                     crb_cov[i] = crb.covariance()
                 S["segment"][i] = seg
@@ -455,22 +471,19 @@ class OfflineSimulation:
             data.qpos[:] = q_hist[i]
             mujoco.mj_kinematics(self.mj_model, data)
             b_R_e = data.xmat[self.flange_id].reshape(3, 3)
-            c_R_b, c_t_b = self.true_mount.world_in_camera(b_R_e, data.xpos[self.flange_id])
-            acc = acc + project(sc.K, sc.corners_world @ c_R_b.T + c_t_b)
+            c_R_b, c_t_b = self.mount_true.world_in_camera(b_R_e, data.xpos[self.flange_id])
+            acc = acc + project(sc.true_K, sc.corners_world @ c_R_b.T + c_t_b)
         return acc / picks.size
 
     def _derive(self, S, R_e, t_e, dq, e_v, e_w):
         """Fill the derived series (errors, depths, Lyapunov V) from the raw samples."""
-        sc, mount = self.sc, self.mount
-        # z = k_3^T c_R_e b_R_e^T (b_x - b_t_c), b_t_c = b_t_e + b_R_e e_t_c    (7), (8)
-        # (z with the true camera mount, z_hat with the controller's)
-        b_t_c = t_e + R_e @ mount.e_t_c
-        k3c = sc.K[2] @ mount.c_R_e
-        true = self.true_mount
+        sc = self.sc
+        # z = k_3^T c_R_e b_R_e^T (b_x - b_t_c), b_t_c = b_t_e + b_R_e e_t_c    (7), (8):
+        # z with the camera's true mount, z_hat with the controller's
         x_true = sc.x_true
-        S["z"] = np.einsum("j,nkj,nk->n", sc.K[2] @ true.c_R_e, R_e,
-                           x_true - (t_e + R_e @ true.e_t_c))
-        S["z_hat"] = np.einsum("j,nkj,nk->n", k3c, R_e, S["x_hat"] - b_t_c)
+        for key, mount, x in (("z", self.mount_true, x_true), ("z_hat", self.mount, S["x_hat"])):
+            b_t_c = t_e + R_e @ mount.e_t_c
+            S[key] = np.einsum("j,nkj,nk->n", sc.K[2] @ mount.c_R_e, R_e, x - b_t_c)
         x_tilde = S["x_hat"] - x_true
         S["x_err"] = np.sqrt((x_tilde ** 2).sum(axis=1))
         S["u_err"], S["v_err"] = e_v[:, 0].copy(), e_v[:, 1].copy()
@@ -544,7 +557,8 @@ class OfflineSimulation:
                             "u_err_true": float(S["u_err_true"][i]),
                             "v_err_true": float(S["v_err_true"][i]),
                             "rot_err_true": float(S["rot_err_true"][i]),
-                            "corner_err": float(S["corner_err"][i])})
+                            "corner_err": float(S["corner_err"][i]),
+                            "tag_scale_err": float(S["tag_scale_err"][i])})
             if "z_crb" in S:                    # Cramer-Rao bounds from the images so far
                 samples[-1].update(z_crb=float(S["z_crb"][i]), x_crb=float(S["x_crb"][i]))
         # Largest relative increase of V (32) between consecutive samples of one
