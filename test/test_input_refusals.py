@@ -41,7 +41,7 @@ BAD_STATES = [
 def test_impossible_joint_states_are_held_and_never_learned():
     """A joint state beyond the model's bounds (|dq| above twice the datasheet's, q beyond
     the limits by 0.1 rad) is held like a NaN: x_hat and the learning memory equal a twin
-    run that never got it (was: x_hat off by 0.19-1.5 m, silently)."""
+    run that never got it."""
     from test_runtime import limits_hold, make, points, Q0, texts
     from clhbvs_ros.core.joint_bounds import JointBounds
 
@@ -95,9 +95,8 @@ def _quads():
 
 
 def test_tracker_refuses_what_no_rigid_motion_gives():
-    """The core check: reversed, mirrored, swapped, tiny quads raise HomographyError
-    (was: R_tilde 179.5 and 137.5 deg, alpha 0 as valid measurements); a good frame and a
-    90-degree roll of the camera (corners shifted by one) still decompose."""
+    """The core check: reversed, mirrored, swapped, tiny quads raise HomographyError; a good
+    frame and a 90-degree roll of the camera (corners shifted by one) still decompose."""
     from clhbvs_ros.core import homography as hg
     ref, p, bad = _quads()
     K = np.array([[612.0, 0, 322], [0, 612, 234], [0, 0, 1]])
@@ -140,7 +139,7 @@ def test_homography_node_publishes_no_measurement_of_an_impossible_quad(ros_node
 # -- persistence_file ----------------------------------------------------------------------
 def test_memory_frozen_under_another_rho_is_not_loaded():
     """The saved memory holds the rho, tau_d and T_e it was frozen under; another value (or
-    none) refuses it, naming both (was: frozen under rho 1e-12, accepted under rho 1)."""
+    none) refuses it, naming both."""
     from clhbvs_ros.core.learning import CompositeLearningMemory
     saved = CompositeLearningMemory(5.0, 5.0, 1e-12)
     saved.frozen = True
@@ -158,8 +157,8 @@ def test_memory_frozen_under_another_rho_is_not_loaded():
 
 
 def test_persistence_file_is_checked_at_start(tmp_path):
-    """An unwritable persistence_file is refused at start (was: a traceback at shutdown and
-    the learned memory lost); a file frozen under rho 1e-12 is not loaded under rho 1."""
+    """An unwritable persistence_file is refused at start; a file frozen under rho 1e-12 is
+    not loaded under rho 1."""
     from ros_helpers import Proc
     state = tmp_path / "learned.yaml"
     state.write_text("x_hat: [0.5, 0.0, 0.0]\nmemory: {Psi_e: [[1, 0, 0], [0, 1, 0], "
@@ -204,8 +203,7 @@ UNKNOWN = [
 
 def test_unknown_and_wrong_typed_parameters_are_refused(tmp_path):
     """Every executable refuses a name it does not have with the closest known one, and a
-    value of the wrong type in a second --params-file (was: silently ignored, ROS keeps
-    the first file's value when a later one changes its type)."""
+    value of the wrong type in a second --params-file."""
     from ros_helpers import Proc
     second = tmp_path / "second.yaml"
     second.write_text("controller_node:\n  ros__parameters:\n    kappa: abc\n")
@@ -219,7 +217,7 @@ def test_unknown_and_wrong_typed_parameters_are_refused(tmp_path):
 
 # -- recorder: queue_depth 0, a /clock that never ticks -----------------------------------
 def test_recorder_refuses_queue_depth_0_and_warns_of_a_silent_clock(ros_node, tmp_path):
-    """queue_depth:=0 is refused at start (was: 285 of 400 messages silently lost); with a
+    """queue_depth:=0 is refused at start; with a
     /clock publisher that never publishes, one warning says the bag time is 0."""
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import String
@@ -246,9 +244,8 @@ def test_recorder_refuses_queue_depth_0_and_warns_of_a_silent_clock(ros_node, tm
 # -- teach_reference: an unwritable output, SIGINT -----------------------------------------
 def test_teach_reference_checks_its_output_at_start_and_says_when_interrupted(
         ros_node, tmp_path):
-    """An unwritable output: one line with the true reason at start, exit 2 (was: 15
-    'callback failed' lines, then a false reason after the timeout); SIGINT before the
-    frames came: one line, exit 1 (was: exit 0, no file, no line)."""
+    """An unwritable output: one line with the true reason at start, exit 2; SIGINT before the
+    frames came: one line, exit 1."""
     import signal
     from ros_helpers import Proc
     t0 = time.monotonic()
@@ -277,8 +274,7 @@ def test_teach_reference_checks_its_output_at_start_and_says_when_interrupted(
 
 # -- reference names that are numbers or hold a dot ----------------------------------------
 def test_reference_names_that_are_numbers_or_hold_a_dot(tmp_path):
-    """Integer and dotted reference names load and schedule (was: "missing field
-    'references.1'" although the key is there); a bad one is named correctly."""
+    """Integer and dotted reference names load and schedule; a bad one is named correctly."""
     import yaml
     from clhbvs_ros.core.scenario import load_scenario, ScenarioError
     with open(os.path.join(CONFIG, "scenarios", "paper.yaml")) as f:
@@ -302,7 +298,7 @@ def test_reference_names_that_are_numbers_or_hold_a_dot(tmp_path):
 # -- a CameraInfo of another size than its image --------------------------------------------
 def test_camera_info_of_another_image_size_is_refused():
     """K of a 1280x960 CameraInfo does not fit a 640x480 image: the frame is not used, and
-    the reason names both sizes (was: not noticed)."""
+    the reason names both sizes."""
     from clhbvs_ros.vision.tag_features import FeatureError, TagFeatureExtractor
     gray = np.zeros((480, 640), np.uint8)
     ext = TagFeatureExtractor("tag36h11", 0)
@@ -318,8 +314,7 @@ def test_camera_info_of_another_image_size_is_refused():
 def test_recorder_on_a_full_disk_closes_the_bag_with_what_was_written(ros_node, tmp_path):
     """The file system refuses the bag's writes (RLIMIT_FSIZE: EFBIG, the write path of
     ENOSPC): one line, the bag cut back to its last flush and closed (metadata, readable),
-    every later message counted as lost; received = in the bag + lost (was: 178 errors,
-    1089 log lines, a traceback, a bag without metadata)."""
+    every later message counted as lost; received = in the bag + lost."""
     import re
     import resource
     import signal
