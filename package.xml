@@ -21,6 +21,9 @@
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
+  <!-- the guard deactivates the effort controller through SwitchController on a ROS
+       install; without it (the PyPI wheels) the bridge's stand-in services -->
+  <exec_depend>controller_manager_msgs</exec_depend>
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>

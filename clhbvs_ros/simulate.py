@@ -138,8 +138,11 @@ def _check_output(option, path, plot=False):
 
 
 def compensations(args, plant):
-    """``latency_compensation`` / ``friction_compensation`` of the run: on, off, or what the
-    plant calls for (:meth:`clhbvs_ros.core.plant.Plant.compensations`)."""
+    """Return ``latency_compensation`` / ``friction_compensation`` of the run.
+
+    Each is on, off, or what the plant calls for (``plant``, the default:
+    :meth:`clhbvs_ros.core.plant.Plant.compensations`).
+    """
     implied = plant.compensations()
     return {key: implied[key] if getattr(args, key) == "plant" else getattr(args, key) == "on"
             for key in ("latency_compensation", "friction_compensation")}

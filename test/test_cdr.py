@@ -7,7 +7,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from clhbvs_ros.lib.cdr import (CdrError, decode_names, float64_multiarray, is_little_endian,
-                                  parse_joint_state, parse_stamp)
+                                parse_joint_state, parse_stamp)
 
 
 def _joint_state(rng, n_names, frame_id, n_pos, n_vel, n_eff):

@@ -309,7 +309,8 @@ def test_invalid_parameters_are_rejected_at_start(tmp_path):
                         ("K_p:=[1.0, 2.0]", "parameter K_p"),
                         ("reference_sequence:=['pose9']", "pose9"),
                         ("executor:=fast", "parameter executor = 'fast'")):
-        ctl = Proc("controller_node", "--params-file", os.path.join(CONFIG, "controller_node.yaml"),
+        ctl = Proc("controller_node", "--params-file",
+                   os.path.join(CONFIG, "controller_node.yaml"),
                    "-p", arg, log_path=tmp_path / "c.log")
         ctl.p.wait(timeout=30)
         out = ctl.output()

@@ -23,6 +23,8 @@ PACKAGES = ("clhbvs_ros", "sim_bridge")
 #: rosdep/base.yaml and rosdep/python.yaml. None: no rosdep key exists; installed with pip.
 IMPORTS = {
     "rclpy": ("rclpy", None),
+    # the guard's SwitchController client on a ROS install; without it the stand-in services
+    "controller_manager_msgs": ("controller_manager_msgs", None),
     "builtin_interfaces": ("builtin_interfaces", None),
     "rcl_interfaces": ("rcl_interfaces", None),
     "rosgraph_msgs": ("rosgraph_msgs", None),

@@ -122,7 +122,8 @@ PARAMETERS = {
                        "more than 0.05 N m: the robot has stopped (franka_hardware after a "
                        "reflex) - one zero torque, no commands until they change; 0: off [s]"),
     "auto_arm": (False, "false: start disarmed and wait for ~/arm (a real robot); true: arm "
-                 "at the first tick a measurement is due (simulation, config/controller_node.yaml)"),
+                 "at the first tick a measurement is due (simulation, "
+                 "config/controller_node.yaml)"),
     "torque_scale": (1.0, "scale of tau_max and of the law's output (without g(q)), in (0, 1] "
                      "(a first run on a real arm: 0.3)"),
     "executor": ("events", "rclpy executor: events (rclpy.experimental.EventsExecutor, "
