@@ -178,13 +178,6 @@ def perturb_calibration(sc, level):
                    true_e_t_c=sc.true_e_t_c, true_K=sc.true_K)
 
 
-def _sim_supports(argument):
-    """Whether this build's OfflineSimulation takes keyword ``argument``."""
-    import inspect
-    from .core.offline_sim import OfflineSimulation
-    return argument in inspect.signature(OfflineSimulation.__init__).parameters
-
-
 class Study:
     """A validated study: what varies, how many samples, the base scenario.
 
@@ -325,14 +318,10 @@ def parse_study(data, scenario_path=None, overrides=None, base_dir="."):
     sc = _scenario_from_text(scenario_text, os.path.dirname(os.path.abspath(scen)))
     for i, plant in enumerate(plants):
         field = "study.fixed.plant" if i == len(plants) - 1 else f"study.grid.plant[{i}]"
-        if plant != "ideal" and not _sim_supports("plant"):
-            raise StudyError(f"{field}: {plant!r} needs an offline simulator with a plant "
-                             f"option (this build has only the ideal plant)")
-        if _sim_supports("plant") and hasattr(sc, "plant"):
-            try:
-                sc.plant(plant)
-            except ScenarioError as exc:
-                raise StudyError(f"{field}: {exc}") from None
+        try:
+            sc.plant(plant)
+        except ScenarioError as exc:
+            raise StudyError(f"{field}: {exc}") from None
     name = str(s.get("name", os.path.splitext(os.path.basename(scen))[0]))
     return Study(name, scenario_text, os.path.dirname(os.path.abspath(scen)), duration,
                  samples, seed, jw, box, checked, fixed_checked)
@@ -458,10 +447,7 @@ def run_one(spec, scenario_text, scenario_dir, duration, fixed):
             sc = perturb_calibration(sc, opts["calibration_error"])
         kwargs = {SIM_OPTIONS[k]: v for k, v in opts.items() if k in SIM_OPTIONS}
         if "plant" in kwargs:                       # a name of the scenario's plants
-            if _sim_supports("plant"):
-                kwargs["plant"] = sc.plant(kwargs["plant"])
-            else:
-                kwargs.pop("plant")                 # only the ideal plant exists
+            kwargs["plant"] = sc.plant(kwargs["plant"])
         sim = OfflineSimulation(sc, opts["controller"], seed=d["noise_seed"], **kwargs)
         res = sim.run(duration)
         row.update(_run_metrics(sim, sc, res))

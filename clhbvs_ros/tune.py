@@ -152,8 +152,9 @@ def run_spec(task):
         sim = OfflineSimulation(sc, "cl", pixel_noise=noise, seed=task["seed"],
                                 torque_limits=True, vision_delay_s=None,
                                 switch_ramp_s=task["params"]["switch_ramp_s"], plant=plant,
-                                latency_compensation=True,
-                                friction_compensation=base.friction is not None,
+                                latency_compensation=True,     # as controller_node
+                                friction_compensation=plant.compensations()[
+                                    "friction_compensation"],
                                 hand_eye_error=hand_eye)
         duration = task["duration"] or sc.switch_period_s * len(sc.sequence)
         res = sim.run(duration)
