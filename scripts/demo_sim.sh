@@ -246,9 +246,13 @@ if [[ $FIRST_RUN == 1 ]]; then
   start_node "$OUT/logs/guard.log" guard --ros-args -p "time_source:=$GUARD_TIME"
   echo "demo_sim: first run: torque_scale $TORQUE_SCALE, guard on $GUARD_TIME time${KILL_AT:+, SIGKILL of controller_node at $KILL_AT s}"
 fi
+# lockstep waits this long for a command before it steps on without one (in real time on
+# the franka_ros2 profile, as franka_hardware does): long enough that no load decides a run,
+# short where the demo kills the controller on purpose (the guard then acts on robot time)
+LOCKSTEP_TIMEOUT=60.0; [[ -n "$KILL_AT" ]] && LOCKSTEP_TIMEOUT=10.0
 start_node "$OUT/logs/sim_bridge.log" sim_bridge --ros-args --params-file "$PARAMS/sim_bridge.yaml" \
   -p "mode:=$MODE" -p wait_for_subscribers:=2 -p wait_in_realtime:=true "${ENCODING[@]}" \
-  -p "joint_armature:=$ARMATURE" -p lockstep_timeout_s:=60.0 -p "plant:=$PLANT" \
+  -p "joint_armature:=$ARMATURE" -p "lockstep_timeout_s:=$LOCKSTEP_TIMEOUT" -p "plant:=$PLANT" \
   -p "wait_for_publishers:=['/homography/points','/features/corners','/clhbvs/scalars']" \
   -p "camera_model:=$CAMERA" "${BRIDGE_FR3[@]}" "${OCCLUSIONS[@]}"
 SEQ_PID=""
