@@ -276,7 +276,7 @@ def test_innovation_gate_takes_a_persistent_jump_as_a_new_track():
 
 
 def test_x_hat_is_kept_in_the_workspace_box():
-    rt = make(workspace=np.array([-1.0, 1.0, -1.0, 1.0, -1.0, 1.0]))
+    rt = make(workspace_box=np.array([-1.0, 1.0, -1.0, 1.0, -1.0, 1.0]))
     rt.camera_info(K, 640, 480)
     rt.law.x_hat = np.array([1.0, 0.5, 0.5])
     rt.law.controller.gains.Gamma[:] = 1e6           # x_hat runs away

@@ -57,6 +57,10 @@ import numpy as np
 
 from .joint_buffer import JointStateBuffer
 
+#: Where b_x_hat may be [m] (x_min, x_max, y_min, y_max, z_min, z_max in the base frame): an
+#: estimate outside is clipped to it. One default for the node and the offline simulator.
+WORKSPACE_BOX = (-2.0, 2.0, -2.0, 2.0, -1.0, 2.0)
+
 #: A hold at least this long restarts the gain ramp when servoing resumes [s]
 #: (ramp_at_start); a single held tick does not.
 RAMP_AFTER_HOLD_S = 0.05
@@ -89,7 +93,8 @@ class RuntimeConfig:
     max_innovation_log_alpha : the same for |ln alpha|.
     max_innovation_rot_rad : the same for the angle of R_tilde's change [rad].
     image_margin_px : points may lie this far outside the CameraInfo's image [px].
-    workspace : (6,) box [x_min, x_max, y_min, y_max, z_min, z_max] of b_x_hat [m].
+    workspace_box : (6,) box [x_min, x_max, y_min, y_max, z_min, z_max] of b_x_hat [m]
+        (default :data:`WORKSPACE_BOX`, also controller_node's ``workspace_box``).
     max_learning_gap_s : largest weight of one image in the learning sums [s].
     frame_period_s : nominal image period, the weight of the first image [s] (0: the first
         image only starts the clock).
@@ -121,8 +126,7 @@ class RuntimeConfig:
     max_innovation_log_alpha: float = 0.5
     max_innovation_rot_rad: float = 0.5
     image_margin_px: float = 1.0
-    workspace: np.ndarray = field(default_factory=lambda: np.array([-3.0, 3.0, -3.0, 3.0,
-                                                                    -3.0, 3.0]))
+    workspace_box: np.ndarray = field(default_factory=lambda: np.array(WORKSPACE_BOX))
     max_learning_gap_s: float = 0.1
     frame_period_s: float = 0.0
     gravity_in_command: bool = False
@@ -259,7 +263,7 @@ class ControllerRuntime:
         self.K_d = np.asarray(config.K_d, dtype=float)
         self.n = self.K_d.size
         self.buffer = JointStateBuffer(buffer_capacity, self.n)
-        ws = np.asarray(config.workspace, dtype=float)
+        ws = np.asarray(config.workspace_box, dtype=float)
         self.ws_lo, self.ws_hi = ws[0::2].copy(), ws[1::2].copy()
         self._box = ws.tolist()
         self.events = []

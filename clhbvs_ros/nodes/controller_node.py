@@ -43,7 +43,7 @@ from clhbvs_ros.core.plant import GazFriction
 from clhbvs_ros.core.robot_model import CameraMount
 from clhbvs_ros.core.robot_watchdog import RobotWatchdog
 from clhbvs_ros.core.runtime import (ControllerRuntime, rotation_from_quaternion,
-                                     RuntimeConfig, STOPPED)
+                                     RuntimeConfig, STOPPED, WORKSPACE_BOX)
 from clhbvs_ros.lib.cdr import (CdrError, float64_multiarray, JointSelector, JointStateReader,
                                 JointStateSerializer, Vector3Serializer)
 from clhbvs_ros.nodes import scene_views
@@ -67,7 +67,7 @@ PARAMETERS = {
     "tau_d": (5.0, "window of Psi_o [s]"),
     "x_hat0": ([1.0, 0.5, 0.5], "initial estimate of Q in the base frame [m] (inside "
                "workspace_box)"),
-    "workspace_box": ([-2.0, 2.0, -2.0, 2.0, -1.0, 2.0], "b_x_hat is kept in this box "
+    "workspace_box": (list(WORKSPACE_BOX), "b_x_hat is kept in this box "
                       "[x_min, x_max, y_min, y_max, z_min, z_max] [m]"),
     "feature_index": (0, "which point is Q (0 = Q1)"),
     "gravity_compensated_by_robot": (True, "true: omit g(q) (franka_ros2, sim_bridge default); "
@@ -327,7 +327,7 @@ class ControllerNode(Node):
             alpha_range=(float(alpha_range[0]), float(alpha_range[1])),
             max_innovation_px=float(p["max_innovation_px"]),
             max_innovation_log_alpha=float(p["max_innovation_log_alpha"]),
-            max_innovation_rot_rad=float(p["max_innovation_rot_rad"]), workspace=box,
+            max_innovation_rot_rad=float(p["max_innovation_rot_rad"]), workspace_box=box,
             gravity_in_command=not self.robot_comp, ramp_at_start=True,
             arming="auto" if p["auto_arm"] else "service", torque_scale=scale)
         self.limiter = TorqueLimiter(tau_max * scale, dtau_max)
