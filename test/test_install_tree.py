@@ -12,8 +12,9 @@ INSTALL = os.path.join(ROOT, "install", "clhbvs_ros")
 LIB = os.path.join(INSTALL, "lib", "clhbvs_ros")
 SHARE = os.path.join(INSTALL, "share", "clhbvs_ros")
 # Every executable the package installs; names are kept once chosen (setup.py).
-EXECUTABLES = ["bag_recover", "configure", "controller_node", "feature_node", "homography_node",
-               "recorder", "sim_bridge", "simulate", "sweep", "teach_reference"]
+EXECUTABLES = ["bag_recover", "calibrate_hand_eye", "configure", "controller_node", "feature_node",
+               "guard", "homography_node", "recorder", "sim_bridge", "simulate", "sweep",
+               "teach_reference", "tune"]
 
 
 def test_ament_marker_and_share_files():
