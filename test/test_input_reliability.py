@@ -162,7 +162,8 @@ def _ref_file(tmp_path, fname, name, pixels, normal=(-0.369, 0.0514, 0.928)):
 _SQUARE = [[280, 260], [360, 262], [358, 180], [279, 178]]
 REFERENCE_CASES = [
     # (pixels, normal, second file's name (duplicate) or None, needle)
-    (_SQUARE + [[300, 200]], (-0.369, 0.0514, 0.928), None, "must hold the 4 corners"),
+    # (5 or more points are a board's reference, docs/scenarios.md#boards: fewer than 4 never work)
+    (_SQUARE[:3], (-0.369, 0.0514, 0.928), None, "must be >= 4 (u, v) pairs"),
     ([[100, 100], [200, 200], [300, 300], [100, 300]], (0, 0, 1), None, "collinear"),
     ([[100, 100], [100, 100], [300, 300], [100, 300]], (0, 0, 1), None, "collinear or coincide"),
     ([[-20, 100], [200, 100], [200, 300], [-20, 300]], (0, 0, 1), None, "outside the image"),
