@@ -127,7 +127,7 @@ class Plant:
                 and self.exposure_s == 0)
 
     def compensations(self):
-        """The controller settings this plant calls for: one definition for every user.
+        """Return the controller settings this plant calls for (one definition for all).
 
         Latency compensation where frames arrive late (the paper's law loses the tag from
         about 66 ms of camera latency, docs/design.md), friction compensation where the
