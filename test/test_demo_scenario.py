@@ -155,9 +155,13 @@ def test_gallery_scene_short_form(tmp_path, scenario):
     assert S["feature_index"] == s.feature_index
     err = np.hypot(S["u_err"], S["v_err"])
     ok = np.isfinite(err)
-    print(f"\n{scenario} through ROS at {S['t'][-1]:.1f} s: x~ {S['x_err'][-1] * 1e3:.3f} mm, "
+    # the last grid instant with an x_hat: the recorder may take the final tick's e_v but
+    # not its x_hat before it closes, and the resampling does not extrapolate
+    x_err = S["x_err"][np.isfinite(S["x_err"])]
+    print(f"\n{scenario} through ROS at {S['t'][-1]:.1f} s: x~ {x_err[-1] * 1e3:.3f} mm, "
           f"pixel error {err[ok][0]:.1f} -> {err[ok][-1]:.2f} px")
-    assert S["x_err"][-1] < 3e-3
+    assert x_err.size > 0.9 * S["x_err"].size
+    assert x_err[-1] < 3e-3
     assert err[ok][-1] < 0.2 * err[ok][0]
     stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
               for _, m in bag["/ground_truth/tag_corners"]]

@@ -91,6 +91,8 @@ def _quads():
         (p * [-1.0, 1.0] + [640.0, 0.0], "mirrored corner order"),   # mirrored image
         (p[[1, 0, 2, 3]], "not a convex quad"),                 # two corners swapped
         (c + 1e-4 * (ref.pixels - c), "quad too small"),        # a 1e-4-scale quad
+        (np.array([[300.0, 300], [200, 200], [100, 100], [100, 300]]),  # Q1, Q2, Q3 on a line
+         "points 1, 2, 3 are collinear"),
     ]
 
 

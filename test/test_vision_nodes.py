@@ -131,6 +131,14 @@ def tag_image():
     return img, sc.K
 
 
+def _shifted_left(img, cols):
+    """The image moved ``cols`` columns left, white behind: the same size as the CameraInfo's
+    (a cropped image is refused for its size before any detection)."""
+    out = np.full_like(img, 255)
+    out[:, :img.shape[1] - cols] = img[:, cols:]
+    return out
+
+
 def test_feature_node_bad_inputs_are_named_and_survived(ros_node, tmp_path, tag_image):
     from geometry_msgs.msg import PolygonStamped
     from sensor_msgs.msg import CameraInfo, Image
@@ -157,7 +165,7 @@ def test_feature_node_bad_inputs_are_named_and_survived(ros_node, tmp_path, tag_
         assert len(out[0].polygon.points) == 4
         cases = [
             (lambda: send(np.full_like(img, 255)), "no tag36h11 tag found"),
-            (lambda: send(img[:, 262:].copy()), "partially outside"),
+            (lambda: send(_shifted_left(img, 262)), "partially outside"),
             (lambda: send(img, encoding="32FC1"), "encoding '32FC1' is not supported"),
             (lambda: send(np.zeros((0, 0), np.uint8)), "zero size"),
             (lambda: send(img, info_K=np.zeros((3, 3))), "intrinsics K are invalid"),

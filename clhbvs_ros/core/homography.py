@@ -112,7 +112,7 @@ def check_rigid_image(p, p_r, min_side_px=MIN_SIDE_PX):
     projective map with the whole polygon in front of the camera keeps both): every turn
     Q_i -> Q_i+1 -> Q_i+2 of ``p`` must have the sign of the reference's. A reversed or
     mirrored corner order, or two corners swapped, fail it; so does a quad with a side
-    shorter than ``min_side_px``.
+    shorter than ``min_side_px``, and a quad of three collinear corners (named so).
     """
     p = np.asarray(p, dtype=float)
     p_r = np.asarray(p_r, dtype=float)
@@ -123,6 +123,8 @@ def check_rigid_image(p, p_r, min_side_px=MIN_SIDE_PX):
         raise HomographyError(f"quad too small for a tag's image (a side under "
                               f"{min_side_px:g} px): corners Q{i + 1}, Q{(i + 1) % n + 1} are "
                               f"{sides[i]:.3g} px apart")
+    if n == 4:                  # three collinear corners: no homography (eq. 4) at all
+        _check_collinear(_normalise(p.tolist())[3], "current")
 
     def turns(q):
         a, b = np.roll(q, -1, axis=0) - q, np.roll(q, -2, axis=0) - np.roll(q, -1, axis=0)
