@@ -36,6 +36,16 @@ class TagShape:
     diagonal_ratio: float         # longer / shorter diagonal - 1
 
 
+def scale_error(corners, side_m):
+    """The reconstructed tag's mean side over the known one, minus 1 (corners (4, 3) [m])."""
+    c = np.asarray(corners, dtype=float)
+    d = c[_NEXT4] - c
+    return float(np.sqrt((d * d).sum(axis=1)).mean()) / float(side_m) - 1.0
+
+
+_NEXT4 = np.array([1, 2, 3, 0])
+
+
 def tag_shape(corners, side_m):
     """:class:`TagShape` of four corners (Q1..Q4 in order around the tag) [m]."""
     c = np.asarray(corners, dtype=float)

@@ -117,7 +117,11 @@ def check_rigid_image(p, p_r, min_side_px=MIN_SIDE_PX):
     p = np.asarray(p, dtype=float)
     p_r = np.asarray(p_r, dtype=float)
     n = p.shape[0]
-    sides = np.linalg.norm(p - np.roll(p, -1, axis=0), axis=1)
+    nxt = _NEXT.get(n)
+    if nxt is None:
+        nxt = _NEXT[n] = np.arange(1, n + 1) % n       # i -> i + 1 around the polygon
+    d = p[nxt] - p                                     # the sides Q_i -> Q_i+1
+    sides = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
     if not sides.min() >= min_side_px:
         i = int(np.argmin(sides))
         raise HomographyError(f"quad too small for a tag's image (a side under "
@@ -125,21 +129,23 @@ def check_rigid_image(p, p_r, min_side_px=MIN_SIDE_PX):
                               f"{sides[i]:.3g} px apart")
     if n == 4:                  # three collinear corners: no homography (eq. 4) at all
         _check_collinear(_normalise(p.tolist())[3], "current")
-
-    def turns(q):
-        a, b = np.roll(q, -1, axis=0) - q, np.roll(q, -2, axis=0) - np.roll(q, -1, axis=0)
-        return np.sign(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
-
-    t, t_r = turns(p), turns(p_r)
-    area = float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
-    area_r = float(np.sum(p_r[:, 0] * np.roll(p_r[:, 1], -1) - np.roll(p_r[:, 0], -1) * p_r[:, 1]))
+    # twice the signed areas (shoelace) and the turns Q_i -> Q_i+1 -> Q_i+2
+    area = float(np.sum(p[:, 0] * p[nxt, 1] - p[nxt, 0] * p[:, 1]))
+    area_r = float(np.sum(p_r[:, 0] * p_r[nxt, 1] - p_r[nxt, 0] * p_r[:, 1]))
     if area * area_r <= 0:
         raise HomographyError("mirrored corner order: the quad turns the other way than the "
                               "reference's: no rigid motion of the target gives it")
-    if n == 4 and np.all(t_r == t_r[0]) and not np.all(t == t_r[0]):
-        raise HomographyError("corners not a convex quad in the reference's order (two "
-                              "corners swapped?): no rigid motion of the target gives "
-                              "it")
+    if n == 4:
+        d_r = p_r[nxt] - p_r
+        t = np.sign(d[:, 0] * d[nxt, 1] - d[:, 1] * d[nxt, 0])
+        t_r = np.sign(d_r[:, 0] * d_r[nxt, 1] - d_r[:, 1] * d_r[nxt, 0])
+        if np.all(t_r == t_r[0]) and not np.all(t == t_r[0]):
+            raise HomographyError("corners not a convex quad in the reference's order (two "
+                                  "corners swapped?): no rigid motion of the target gives "
+                                  "it")
+
+
+_NEXT = {}
 
 
 def _normalise(q):

@@ -22,8 +22,7 @@ from .camera_model import blur_exposure_s
 from .cl_hbvs import CLHBVSController, Gains
 from .cramer_rao import CramerRaoBound
 from .geometry import project, rotation_error, rotation_from_axis_angle
-from .health import tag_shape
-from .latency import LatencyCompensator
+from .health import scale_error
 from .learning_law import ie_reached, LearningLaw
 from .limits import TorqueLimiter
 from .plant import GazFriction, IDEAL
@@ -236,12 +235,12 @@ class OfflineSimulation:
             law = _KinematicLaw(self.controller, self.references, self.depth_scale)
         else:
             law = CLHBVSLaw(self.controller, pixels, sc.feature_index)
-        rt = ControllerRuntime(cfg, law, self.robot, pixels, self.limiter)
-        if self.latency_compensation and not self.kinematic:
-            rt.compensator = LatencyCompensator(sc.K, self.mount)
-        if self.friction_model is not None and not self.kinematic:
-            rt.feedforward = self.friction_model.torque
-        return rt
+        dynamic = not self.kinematic
+        return ControllerRuntime.build(
+            cfg, law, self.robot, pixels, self.limiter,
+            latency_mount=self.mount if self.latency_compensation and dynamic else None,
+            K=sc.K, feedforward=self.friction_model.torque
+            if self.friction_model is not None and dynamic else None)
 
     def run(self, duration, progress=None):
         """Simulate ``duration`` seconds; return a :class:`RunResult`.
@@ -384,7 +383,7 @@ class OfflineSimulation:
                         corner_err = float(np.linalg.norm(scene.b_x - sc.corners_world,
                                                           axis=1).max())
                         # calibration health: the learned tag's side vs the known one
-                        tag_scale_err = tag_shape(scene.b_x, sc.tag_side_m).scale_error
+                        tag_scale_err = scale_error(scene.b_x, sc.tag_side_m)
                     except ReconstructionError:
                         corner_err = tag_scale_err = np.nan
             taus[k] = tau

@@ -55,7 +55,9 @@ import re
 
 import numpy as np
 
+from .joint_bounds import JointBounds
 from .joint_buffer import JointStateBuffer
+from .latency import LatencyCompensator
 
 #: Where b_x_hat may be [m] (x_min, x_max, y_min, y_max, z_min, z_max in the base frame): an
 #: estimate outside is clipped to it. One default for the node and the offline simulator.
@@ -461,6 +463,24 @@ class ControllerRuntime:
         self.t_servo = None
 
     # -- inputs -------------------------------------------------------------------------
+    @classmethod
+    def build(cls, config, law, robot, references, limiter, *, latency_mount=None, K=None,
+              feedforward=None):
+        """The runtime as controller_node and the offline simulator both run it (one recipe).
+
+        Joint states beyond the model's bounds (:class:`~.joint_bounds.JointBounds`) are
+        held and never learned. ``latency_mount`` (the camera mount, a
+        :class:`~.robot_model.CameraMount`) switches latency compensation on, with
+        intrinsics ``K`` (3, 3) [px] (identity until the first CameraInfo when None);
+        ``feedforward(dq)`` [N m] is added to every servoing command (a friction model).
+        """
+        rt = cls(config, law, robot, references, limiter)
+        rt.joint_bounds = JointBounds.of_model(robot)
+        if latency_mount is not None:
+            rt.compensator = LatencyCompensator(np.eye(3) if K is None else K, latency_mount)
+        rt.feedforward = feedforward
+        return rt
+
     def camera_info(self, k, width, height):
         """Take K and the image size; returns False (and logs) when invalid."""
         K, err = check_camera_info(k, width, height)

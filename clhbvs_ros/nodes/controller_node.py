@@ -19,6 +19,7 @@ torque limits and rate limited per unit of robot time (joint-state stamps); each
 transition logged once. See docs/nodes.md "controller_node".
 """
 
+import dataclasses
 import gc
 import math
 import os
@@ -35,8 +36,6 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from clhbvs_ros.core.cl_hbvs import CLHBVSController, Gains
-from clhbvs_ros.core.latency import LatencyCompensator
-from clhbvs_ros.core.joint_bounds import JointBounds
 from clhbvs_ros.core.learning_law import LearningLaw
 from clhbvs_ros.core.limits import DTAU_MAX, TAU_MAX, TorqueLimiter
 from clhbvs_ros.core.plant import GazFriction
@@ -53,31 +52,37 @@ from clhbvs_ros.nodes.common import (ConfigError, declare, hand_eye_rotation, re
 from clhbvs_ros.lib.paths import check_writable, resolve_config
 from clhbvs_ros.vision.reference import load_reference, ReferenceError
 
+#: the runtime's defaults (core.runtime.RuntimeConfig): one definition
+_RUNTIME = {f.name: f.default for f in dataclasses.fields(RuntimeConfig)}
+_GAINS = Gains()                # the paper's gains (Section IV), core.cl_hbvs.Gains
 PARAMETERS = {
     **ROBOT_PARAMETERS,         # joint_prefix, robot_model, ee_frame, flange_T_camera.R/.t
-    "K_d": ([22.0, 20.0, 22.0, 20.0, 5.0, 5.0, 4.0], "joint damping gains of (25), each in "
+    "K_d": (_GAINS.K_d.tolist(), "joint damping gains of (25), each in "
             "(0, 1000] N m s/rad"),
-    "K_p": ([2.6e-4, 2.6e-4, 60.0], "gains on e_v = [u~, v~, -ln(alpha)], each in (0, 1e4]"),
-    "K_omega": ([25.0, 25.0, 25.0], "gains on e_omega, each in (0, 1e4]"),
-    "Gamma": ([0.3, 0.3, 0.3], "learning rates of (30), each in (0, 1e3]"),
-    "kappa": (15.0, "prediction-error weight of (30); 0 = Ad-HBVS"),
-    "rho": (1.0, "regularisation threshold of (31); also the excitation Psi_e needs to freeze"),
-    "T_e": (5.0, "Psi_e freezes this long after the first servoing tick (29), once "
+    "K_p": (_GAINS.K_p.tolist(), "gains on e_v = [u~, v~, -ln(alpha)], each in (0, 1e4]"),
+    "K_omega": (_GAINS.K_omega.tolist(), "gains on e_omega, each in (0, 1e4]"),
+    "Gamma": (_GAINS.Gamma.tolist(), "learning rates of (30), each in (0, 1e3]"),
+    "kappa": (_GAINS.kappa, "prediction-error weight of (30); 0 = Ad-HBVS"),
+    "rho": (_GAINS.rho,
+            "regularisation threshold of (31); also the excitation Psi_e needs to freeze"),
+    "T_e": (_GAINS.T_e, "Psi_e freezes this long after the first servoing tick (29), once "
             "lambda_min(Psi_e) >= rho [s]"),
-    "tau_d": (5.0, "window of Psi_o [s]"),
+    "tau_d": (_GAINS.tau_d, "window of Psi_o [s]"),
     "x_hat0": ([1.0, 0.5, 0.5], "initial estimate of Q in the base frame [m] (inside "
                "workspace_box)"),
     "workspace_box": (list(WORKSPACE_BOX), "b_x_hat is kept in this box "
                       "[x_min, x_max, y_min, y_max, z_min, z_max] [m]"),
-    "feature_index": (0, "which point is Q (0 = Q1)"),
+    "feature_index": (_RUNTIME["feature_index"], "which point is Q (0 = Q1)"),
     "gravity_compensated_by_robot": (True, "true: omit g(q) (franka_ros2, sim_bridge default); "
                                      "false: include it as in (25)"),
     "reference_files": (["reference_pose_1.yaml", "reference_pose_2.yaml",
                          "reference_pose_3.yaml"], "reference pose files (relative: in "
                         "share/clhbvs_ros/config)"),
     "reference_sequence": (["pose1", "pose2", "pose3", "pose2"], "references in order"),
-    "switch_period_s": (25.0, "time per reference [s]; 0: stay on the first (else >= 0.1)"),
-    "switch_ramp_s": (0.0, "at the start of servoing, after a reference switch and after "
+    "switch_period_s": (_RUNTIME["switch_period_s"],
+                        "time per reference [s]; 0: stay on the first (else >= 0.1)"),
+    "switch_ramp_s": (_RUNTIME["switch_ramp_s"],
+                      "at the start of servoing, after a reference switch and after "
                       "every hold, ramp K_p and K_omega from 0 to their values over this time "
                       "[s] (0: the paper's step)"),
     "latency_compensation": (True, "propagate each measurement from its capture time to now "
@@ -86,21 +91,30 @@ PARAMETERS = {
     "friction_compensation": (False, "add the Gaz 2019 friction model of the Panda at the "
                               "measured velocity to the command (core.plant.GazFriction)"),
     "reference_topic": ("/clhbvs/reference", "where the active reference is announced"),
-    "measurement_timeout_s": (0.2, "hold when the latest measurement is older [s]"),
-    "time_jump_s": (1.0, "a joint-state stamp this far from the previous one (either way), "
+    "measurement_timeout_s": (_RUNTIME["measurement_timeout_s"],
+                              "hold when the latest measurement is older [s]"),
+    "time_jump_s": (_RUNTIME["time_jump_s"],
+                    "a joint-state stamp this far from the previous one (either way), "
                     "or not newer, is held until stamp_confirm states confirm it; a "
                     "confirmed jump back restarts the time base (simulator reset) [s]"),
-    "stamp_confirm": (3, "consecutive joint states that confirm a time jump"),
-    "vision_delay_s": (0.0, "> 0: apply each image's measurement exactly this long after its "
+    "stamp_confirm": (_RUNTIME["stamp_confirm"],
+                      "consecutive joint states that confirm a time jump"),
+    "vision_delay_s": (_RUNTIME["vision_delay_s"],
+                       "> 0: apply each image's measurement exactly this long after its "
                        "capture, waiting for it if needed (deterministic lockstep runs)"),
-    "vision_wait_timeout_s": (1.0, "longest wall wait for one frame's measurement "
+    "vision_wait_timeout_s": (_RUNTIME["vision_wait_timeout_s"],
+                              "longest wall wait for one frame's measurement "
                               "(vision_delay_s > 0) [s]"),
-    "alpha_range": ([0.1, 10.0], "accepted depth ratio alpha = z_r / z of Q [min, max]"),
-    "max_innovation_px": (150.0, "largest jump of Q's pixel between consecutive accepted "
+    "alpha_range": (list(_RUNTIME["alpha_range"]),
+                    "accepted depth ratio alpha = z_r / z of Q [min, max]"),
+    "max_innovation_px": (_RUNTIME["max_innovation_px"],
+                          "largest jump of Q's pixel between consecutive accepted "
                           "measurements [px] (the fourth consecutive jump starts a new track)"),
-    "max_innovation_log_alpha": (0.5, "largest jump of ln(alpha) between consecutive accepted "
+    "max_innovation_log_alpha": (_RUNTIME["max_innovation_log_alpha"],
+                                 "largest jump of ln(alpha) between consecutive accepted "
                                  "measurements"),
-    "max_innovation_rot_rad": (0.5, "largest turn of R_tilde between consecutive accepted "
+    "max_innovation_rot_rad": (_RUNTIME["max_innovation_rot_rad"],
+                               "largest turn of R_tilde between consecutive accepted "
                                "measurements [rad]"),
     "tau_max": (TAU_MAX.tolist(), "torque limits [N m], at most the robot's "
                 "(87/87/87/87/12/12/12)"),
@@ -332,14 +346,11 @@ class ControllerNode(Node):
             arming="auto" if p["auto_arm"] else "service", torque_scale=scale)
         self.limiter = TorqueLimiter(tau_max * scale, dtau_max)
         normals = {name: ref.normal for name, ref in self.refs.items()}
-        self.rt = ControllerRuntime(cfg, scene_views.SceneLaw(self.ctl, pixels, fi, normals),
-                                    self.robot, pixels,
-                                    self.limiter)
-        self.rt.joint_bounds = JointBounds.of_model(self.robot)
-        if p["latency_compensation"]:         # K comes with the first valid CameraInfo
-            self.rt.compensator = LatencyCompensator(np.eye(3), mount)
-        if p["friction_compensation"]:
-            self.rt.feedforward = GazFriction().torque
+        # K of the latency compensation comes with the first valid CameraInfo
+        self.rt = ControllerRuntime.build(
+            cfg, scene_views.SceneLaw(self.ctl, pixels, fi, normals), self.robot, pixels,
+            self.limiter, latency_mount=mount if p["latency_compensation"] else None,
+            feedforward=GazFriction().torque if p["friction_compensation"] else None)
         self.persist = p["persistence_file"]
         for path in (self.persist, self.persist + ".tmp") if self.persist else ():
             try:                                  # saved at shutdown: checked now
