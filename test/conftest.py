@@ -19,6 +19,20 @@ def paper():
     return load_scenario(PAPER_SCENARIO)
 
 
+@pytest.fixture(autouse=True)
+def no_leftover_processes():
+    """Every test ends with none of the package's processes running on the session's ROS
+    domain: a leftover (a bridge still publishing /clock, a controller still commanding)
+    would be measured by the next test. Leftovers are killed and the test that left them
+    errors in its teardown, naming them."""
+    yield
+    from ros_helpers import reap_leftovers
+    left = reap_leftovers()
+    if left:
+        pytest.fail("processes left running (killed): " + "; ".join(
+            f"{pid} {cmd}" for pid, cmd in left), pytrace=False)
+
+
 @pytest.fixture
 def ros_node():
     """An rclpy node in a private context on the session's ROS domain, with spin(pred, s)."""

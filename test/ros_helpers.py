@@ -15,6 +15,39 @@ def domain_id():
     return int(os.environ.get("ROS_DOMAIN_ID", "142"))
 
 
+def our_processes(domain=None):
+    """(pid, command) of the package's executables running on ROS domain ``domain``
+    (default: the session's)."""
+    domain = domain_id() if domain is None else domain
+    lib = os.path.join(ROOT, "install", "clhbvs_ros", "lib")
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                cmd = f.read().decode(errors="replace")
+            with open(f"/proc/{pid}/environ", "rb") as f:
+                env = f.read().split(b"\0")
+        except OSError:
+            continue
+        if lib in cmd and f"ROS_DOMAIN_ID={domain}".encode() in env:
+            found.append((int(pid), cmd.replace("\0", " ")[:120]))
+    return found
+
+
+def reap_leftovers(grace_s=15.0):
+    """Wait up to ``grace_s`` for the package's processes on the session's domain to end,
+    then SIGKILL the rest; return what was left running at the end of the grace."""
+    end = time.monotonic() + grace_s
+    while (left := our_processes()) and time.monotonic() < end:
+        time.sleep(0.2)
+    for pid, _ in left:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+    return left
+
+
 class Proc:
     """A node process with its output in a file; ``stop()`` sends SIGINT, then kills."""
 

@@ -14,8 +14,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from ros_helpers import domain_id
-from test_recorder_and_demo import _our_processes
+from ros_helpers import domain_id, our_processes
 
 SCENARIOS = os.path.join(ROOT, "config", "scenarios")
 TAU_MAX = np.array([87, 87, 87, 87, 12, 12, 12])
@@ -45,7 +44,7 @@ def tilted_run(tmp_path_factory):
     r = _demo(out, "tilted", 25)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert _config_digest() == before                  # the package's config/ untouched
-    assert _our_processes(domain_id()) == []
+    assert our_processes() == []
     from clhbvs_ros import bag_plot
     return out, r.stdout, bag_plot.read_bag(str(out / "bag"))      # read once
 

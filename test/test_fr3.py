@@ -204,7 +204,11 @@ def test_run_robot_dry_run_publishes_torques_without_commanding(ros_node, tmp_pa
     finally:
         if run.poll() is None:
             os.killpg(run.pid, signal.SIGINT)
-        code = run.wait(timeout=30)
+        try:
+            code = run.wait(timeout=30)
+        except subprocess.TimeoutExpired:      # still stop the bridge; the leak guard reaps
+            os.killpg(run.pid, signal.SIGKILL)
+            code = run.wait()
         log.close()
         assert bridge.stop() == 0
     assert code == 0, open(tmp_path / "run_robot.log").read()

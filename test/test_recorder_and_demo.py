@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from ros_helpers import domain_id, Proc
+from ros_helpers import domain_id, our_processes, Proc
 
 
 def _read(bag):
@@ -180,24 +180,7 @@ def test_demo_script_short_run_leaves_results_and_no_processes(tmp_path):
                     for _, _, raw in msgs["/effort_controller/commands"]])
     assert np.all(np.abs(tau) <= np.array([87, 87, 87, 87, 12, 12, 12]) + 1e-9)
     assert np.all(np.abs(np.diff(tau, axis=0)) <= 1.0 + 1e-9)
-    assert _our_processes(domain_id()) == []
-
-
-def _our_processes(domain):
-    """PIDs of clhbvs_ros executables running on ROS domain ``domain``."""
-    lib = os.path.join(ROOT, "install", "clhbvs_ros", "lib")
-    found = []
-    for pid in filter(str.isdigit, os.listdir("/proc")):
-        try:
-            with open(f"/proc/{pid}/cmdline", "rb") as f:
-                cmd = f.read().decode(errors="replace")
-            with open(f"/proc/{pid}/environ", "rb") as f:
-                env = f.read().split(b"\0")
-        except OSError:
-            continue
-        if lib in cmd and f"ROS_DOMAIN_ID={domain}".encode() in env:
-            found.append((int(pid), cmd.replace("\0", " ")[:120]))
-    return found
+    assert our_processes() == []
 
 
 def test_clean_shm_removes_only_unused_fast_dds_files(tmp_path):

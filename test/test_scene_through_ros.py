@@ -7,8 +7,8 @@ import subprocess
 import numpy as np
 
 from conftest import ROOT
-from ros_helpers import domain_id
-from test_recorder_and_demo import _our_processes, _read
+from ros_helpers import domain_id, our_processes
+from test_recorder_and_demo import _read
 
 
 def test_demo_publishes_the_scene_and_markers_in_the_base_frame(tmp_path):
@@ -68,4 +68,4 @@ def test_demo_publishes_the_scene_and_markers_in_the_base_frame(tmp_path):
     tau = np.array([deserialize_message(raw, Float64MultiArray).data
                     for _, _, raw in msgs["/effort_controller/commands"]])
     assert np.all(np.abs(tau) <= np.array([87, 87, 87, 87, 12, 12, 12]) + 1e-9)
-    assert _our_processes(domain_id()) == []
+    assert our_processes() == []
