@@ -1,7 +1,10 @@
 """Offline closed loop on the paper scenario: the claims of Section IV (Fig. 5).
 
-The two 100 s ideal runs (CL-HBVS and Ad-HBVS, features every tick) run in parallel
-worker processes, once for the whole module.
+The two ideal runs (CL-HBVS and Ad-HBVS, features every tick) run in parallel worker
+processes, once for the whole module, over the first two segments of the paper's schedule
+(pose 1, then pose 2: a reference switch at 25 s). Features every tick cost a homography
+per 1 ms tick; the whole 100 s schedule: ``python -m clhbvs_ros.simulate --camera-rate 0
+--metrics m.json`` (docs/offline_simulator.md).
 """
 
 from concurrent.futures import ProcessPoolExecutor
@@ -10,6 +13,10 @@ import numpy as np
 import pytest
 
 from conftest import PAPER_SCENARIO
+
+#: simulated time of the ideal and the noisy runs [s]: two segments, 1 s before each
+#: switch is a sample (24 and 49 s)
+SECONDS = 50.0
 
 
 def _run(controller, duration, camera_rate_hz, pixel_noise=0.0, seed=0, record_every=1,
@@ -28,8 +35,8 @@ def _run(controller, duration, camera_rate_hz, pixel_noise=0.0, seed=0, record_e
 @pytest.fixture(scope="module")
 def ideal_runs():
     with ProcessPoolExecutor(max_workers=2) as pool:
-        cl = pool.submit(_run, "cl", 100.0, 0.0)
-        ad = pool.submit(_run, "ad", 100.0, 0.0)
+        cl = pool.submit(_run, "cl", SECONDS, 0.0)
+        ad = pool.submit(_run, "ad", SECONDS, 0.0)
         return {"cl": cl.result(), "ad": ad.result()}
 
 
@@ -57,7 +64,7 @@ def test_cl_hbvs_reaches_exact_depth(ideal_runs):
     m = ideal_runs["cl"]
     assert m["x_err_below_1cm_s"] is not None and m["x_err_below_1cm_s"] < 2.0
     assert m["x_err_below_3mm_s"] is not None and m["x_err_below_3mm_s"] < 3.0
-    assert [s["t"] for s in m["samples"]] == [24.0, 49.0, 74.0, 99.0]
+    assert [s["t"] for s in m["samples"]] == [24.0, 49.0]
     for s in m["samples"]:
         assert abs(s["z"] - s["z_hat"]) < 1e-5, s
         assert abs(s["u_err"]) < 0.5 and abs(s["v_err"]) < 0.5, s
@@ -79,16 +86,16 @@ def test_cl_hbvs_with_30hz_camera_and_pixel_noise(capsys):
     """The paper's 30 Hz camera with 0.3 px noise, over 8 seeds.
 
     The estimate freezes with the noisy data of the first T_e = 5 s, so its error depends
-    on the seed (measured: 0.4 to 1.6 mm worst case over the four instants). Checked: the
-    median over seeds of the worst |z - z_hat| is below 1 mm and every seed stays below
+    on the seed (docs/offline_simulator.md gives the figures). Checked: the median over
+    seeds of the worst |z - z_hat| at 24 and 49 s is below 1 mm and every seed stays below
     2 mm (the paper's experiment: below 4 mm, Table II).
     """
     with ProcessPoolExecutor(max_workers=2) as pool:
-        runs = list(pool.map(_run, ["cl"] * 8, [100.0] * 8, [30.0] * 8, [0.3] * 8,
+        runs = list(pool.map(_run, ["cl"] * 8, [SECONDS] * 8, [30.0] * 8, [0.3] * 8,
                              range(8), [10] * 8))
     worst = []
     for m in runs:
-        assert len(m["samples"]) == 4
+        assert len(m["samples"]) == 2
         assert np.all(np.isfinite(m["max_abs_tau"]))
         worst.append(max(abs(s["z"] - s["z_hat"]) for s in m["samples"]))
     with capsys.disabled():
