@@ -1,6 +1,7 @@
 """Shared fixtures: the paper scenario and a private ROS domain for ROS tests."""
 
 import os
+import signal
 import sys
 
 import pytest
@@ -10,6 +11,12 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 PAPER_SCENARIO = os.path.join(ROOT, "config", "scenarios", "paper.yaml")
+
+# A shell's background job (`bash scripts/test.sh &`) starts with SIGINT ignored and its
+# children inherit that: a test's SIGINT to a script (run_robot.sh cannot even trap it) or
+# a CLI would then do nothing. A handler here gives every child the default again.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(scope="session")

@@ -21,12 +21,8 @@ def test_a_child_that_ignores_sigint_is_killed():
 
 
 def test_a_child_that_stops_on_sigint_exits_cleanly():
-    # SIGINT's default handler set explicitly: a child of a shell's background job starts
-    # with SIGINT ignored, and Python then installs none
-    p = subprocess.Popen([sys.executable, "-c", "import signal, time; "
-                          "signal.signal(signal.SIGINT, signal.default_int_handler); "
-                          "print('ready', flush=True); time.sleep(60)"],
-                         stdout=subprocess.PIPE, text=True)
+    p = subprocess.Popen([sys.executable, "-c", "import time; print('ready', flush=True); "
+                          "time.sleep(60)"], stdout=subprocess.PIPE, text=True)
     assert p.stdout.readline().strip() == "ready"
     stop_process(p, timeout_s=10)
     assert p.returncode not in (None, -9)
