@@ -37,7 +37,7 @@ class TagShape:
 
 
 def scale_error(corners, side_m):
-    """The reconstructed tag's mean side over the known one, minus 1 (corners (4, 3) [m])."""
+    """Return the reconstructed tag's mean side over the known one, minus 1 (corners [m])."""
     c = np.asarray(corners, dtype=float)
     d = c[_NEXT4] - c
     return float(np.sqrt((d * d).sum(axis=1)).mean()) / float(side_m) - 1.0

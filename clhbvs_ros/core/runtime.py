@@ -466,7 +466,7 @@ class ControllerRuntime:
     @classmethod
     def build(cls, config, law, robot, references, limiter, *, latency_mount=None, K=None,
               feedforward=None):
-        """The runtime as controller_node and the offline simulator both run it (one recipe).
+        """Build the runtime as controller_node and the offline simulator run it (one recipe).
 
         Joint states beyond the model's bounds (:class:`~.joint_bounds.JointBounds`) are
         held and never learned. ``latency_mount`` (the camera mount, a
