@@ -36,28 +36,35 @@ class TagShape:
     diagonal_ratio: float         # longer / shorter diagonal - 1
 
 
-def scale_error(corners, side_m):
-    """Return the reconstructed tag's mean side over the known one, minus 1 (corners [m])."""
-    c = np.asarray(corners, dtype=float)
-    d = c[_NEXT4] - c
-    return float(np.sqrt((d * d).sum(axis=1)).mean()) / float(side_m) - 1.0
-
-
+#: corner i -> i + 1 around the tag
 _NEXT4 = np.array([1, 2, 3, 0])
+
+
+def _edges(c):
+    """Return the sides Q_i -> Q_i+1 of four corners (4, 3) and their mean length [m]."""
+    edges = c[_NEXT4] - c
+    return edges, float(np.linalg.norm(edges, axis=1).mean())
+
+
+def scale_error(corners, side_m):
+    """Return the reconstructed tag's mean side over the known one, minus 1 (corners [m]).
+
+    :func:`tag_shape`'s ``scale_error`` without the angles and diagonals (the offline
+    simulator's per-frame figure).
+    """
+    return _edges(np.asarray(corners, dtype=float))[1] / float(side_m) - 1.0
 
 
 def tag_shape(corners, side_m):
     """:class:`TagShape` of four corners (Q1..Q4 in order around the tag) [m]."""
     c = np.asarray(corners, dtype=float)
-    edges = np.roll(c, -1, axis=0) - c
-    lengths = np.linalg.norm(edges, axis=1)
+    edges, mean = _edges(c)
     angles = []
     for k in range(4):
         a, b = -edges[k - 1], edges[k]
         cos = a @ b / (np.linalg.norm(a) * np.linalg.norm(b))
         angles.append(abs(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))) - 90.0))
     d1, d2 = np.linalg.norm(c[2] - c[0]), np.linalg.norm(c[3] - c[1])
-    mean = float(lengths.mean())
     return TagShape(mean, mean / float(side_m) - 1.0, float(max(angles)),
                     float(max(d1, d2) / min(d1, d2) - 1.0))
 

@@ -117,9 +117,7 @@ def check_rigid_image(p, p_r, min_side_px=MIN_SIDE_PX):
     p = np.asarray(p, dtype=float)
     p_r = np.asarray(p_r, dtype=float)
     n = p.shape[0]
-    nxt = _NEXT.get(n)
-    if nxt is None:
-        nxt = _NEXT[n] = np.arange(1, n + 1) % n       # i -> i + 1 around the polygon
+    nxt = np.arange(1, n + 1) % n                      # i -> i + 1 around the polygon
     d = p[nxt] - p                                     # the sides Q_i -> Q_i+1
     sides = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
     if not sides.min() >= min_side_px:
@@ -143,9 +141,6 @@ def check_rigid_image(p, p_r, min_side_px=MIN_SIDE_PX):
             raise HomographyError("corners not a convex quad in the reference's order (two "
                                   "corners swapped?): no rigid motion of the target gives "
                                   "it")
-
-
-_NEXT = {}
 
 
 def _normalise(q):

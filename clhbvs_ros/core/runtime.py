@@ -462,7 +462,6 @@ class ControllerRuntime:
                         "are dropped and T_e counts again from the next servoing tick")
         self.t_servo = None
 
-    # -- inputs -------------------------------------------------------------------------
     @classmethod
     def build(cls, config, law, robot, references, limiter, *, latency_mount=None, K=None,
               feedforward=None):
@@ -481,6 +480,7 @@ class ControllerRuntime:
         rt.feedforward = feedforward
         return rt
 
+    # -- inputs -------------------------------------------------------------------------
     def camera_info(self, k, width, height):
         """Take K and the image size; returns False (and logs) when invalid."""
         K, err = check_camera_info(k, width, height)
