@@ -296,3 +296,95 @@ def test_first_run_sequence_activates_arms_and_ends_in_a_hold(ros_node, tmp_path
     assert after.sum() > 100 and not a["active"][after].any()
     # the stiff position hold caught a moving arm: it settles within a fraction of a mm
     assert np.ptp(a["camera"][after], axis=0).max() < 5e-4, "no hold after deactivation"
+
+
+# -- the sequence against a controller that has not received its first measurement yet -----
+
+FAKE_CONTROLLER = r"""
+import sys, rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from geometry_msgs.msg import PolygonStamped
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+refusals, reason = int(sys.argv[1]), sys.argv[2]
+rclpy.init()
+node = Node("controller_node")
+latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+state = node.create_publisher(String, "~/state", latched)
+state.publish(String(data="disarmed: arm with /controller_node/arm"))
+points = node.create_publisher(PolygonStamped, "/homography/points", 10)
+node.create_timer(0.01, lambda: points.publish(PolygonStamped()))
+calls = [0]
+def arm(req, res):
+    calls[0] += 1
+    res.success = calls[0] > refusals
+    res.message = "armed" if res.success else reason
+    print(f"arm call {calls[0]}: {res.message}", flush=True)
+    if res.success:
+        state.publish(String(data="armed"))
+    return res
+def disarm(req, res):
+    res.success, res.message = True, "disarming"
+    state.publish(String(data="disarmed: arm with /controller_node/arm"))
+    return res
+def switch(req, res):
+    res.success, res.message = True, ""
+    return res
+node.create_service(Trigger, "~/arm", arm)
+node.create_service(Trigger, "~/disarm", disarm)
+for verb in ("activate", "deactivate"):
+    node.create_service(Trigger, f"/controller_manager/effort_controller/{verb}", switch)
+try:
+    rclpy.spin(node)
+except Exception:
+    pass
+"""
+
+
+@pytest.mark.parametrize("refusals,reason,code", [
+    (3, "no measurement yet (the tag is not seen)", 0),
+    (1, "no joint state yet", 0),
+    (1, "invalid CameraInfo: K[0] (fx) = 0.0 is not positive", 1)])
+def test_sequence_retries_an_arm_refused_until_the_controller_has_its_inputs(
+        tmp_path, refusals, reason, code):
+    """The sequence sees a measurement on homography/points before controller_node has
+    received its own (two subscribers, served apart): controller_node refuses to arm with
+    "no measurement yet". The sequence retries such a refusal (and "no joint state yet")
+    and arms; a refusal that does not pass on its own (an invalid CameraInfo) ends the
+    sequence at once with that reason and effort_controller deactivated."""
+    import signal
+    import time
+    from ros_helpers import domain_id
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()), PYTHONUNBUFFERED="1")
+    fake = subprocess.Popen([sys.executable, "-c", FAKE_CONTROLLER, str(refusals), reason],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env, start_new_session=True)
+    seq = subprocess.Popen([sys.executable, "-m", "clhbvs_ros.nodes.sequencer", "--wait",
+                            "60"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                           text=True, env=env, start_new_session=True)
+    try:
+        lines = []
+        end = time.monotonic() + 120
+        while time.monotonic() < end:             # until armed or ended
+            line = seq.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if "armed: servoing" in line:
+                seq.send_signal(signal.SIGINT)    # the user's Ctrl-C
+        assert seq.wait(timeout=60) == code, "".join(lines)
+    finally:
+        for p in (seq, fake):
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+    out = "".join(lines)
+    events = [ln.split(": ", 2)[1] for ln in lines if ln.startswith("run_sequence:")]
+    if code == 0:
+        assert events == ["waiting", "ready", "activated", "arming", "armed", "stop",
+                          "disarming", "disarmed", "deactivated"], out
+    else:
+        assert f"refused: {reason}" in out and events[-2:] == ["error", "deactivated"], out
+        assert "armed" not in events, out

@@ -9,7 +9,9 @@ r"""The arming sequence of a run on the robot (run_robot.sh) and of demo_sim.sh 
    torque), a measurement (homography/points) has come, the controller manager's and the
    controller's services answer;
 2. activates effort_controller (the controller is publishing zeros: no torque step);
-3. arms controller_node (its ramp starts from the applied zero, its schedule and T_e then);
+3. arms controller_node (its ramp starts from the applied zero, its schedule and T_e then),
+   retrying for up to 10 s while it refuses because its own first measurement, joint state
+   or CameraInfo has not come yet (the sequence's subscriber may be served first);
 4. on SIGINT/SIGTERM (Ctrl-C): disarms (the torque ramps to zero at dtau_max), waits for
    DISARMED, deactivates effort_controller (the robot holds position) and exits 0.
 
@@ -30,6 +32,12 @@ import sys
 import time
 
 SERVICE_WAIT_S = 10.0
+# controller_node's refusals (core.runtime.ControllerRuntime.why_not_ready) that pass on
+# their own: the sequence saw a measurement on homography/points, but controller_node may
+# not have received it yet (each subscriber is matched and served on its own).
+TRANSIENT_REFUSALS = ("no measurement yet", "no joint state yet", "no CameraInfo yet",
+                      "the joint-state time jumped")
+ARM_RETRY_S = 0.1
 
 
 class SequenceError(RuntimeError):
@@ -101,6 +109,13 @@ class Sequencer:
 
     def call(self, client, what):
         """Call a Trigger service; return its message or raise SequenceError."""
+        ok, message = self.request(client, what)
+        if not ok:
+            raise SequenceError(f"{what}: {client.srv_name} refused: {message}")
+        return message
+
+    def request(self, client, what):
+        """Call a Trigger service; return (success, message) or raise SequenceError."""
         if not client.wait_for_service(timeout_sec=SERVICE_WAIT_S):
             raise SequenceError(f"{what}: no service {client.srv_name}")
         future = client.call_async(self.trigger_type.Request())
@@ -108,9 +123,21 @@ class Sequencer:
             raise SequenceError(f"{what}: {client.srv_name} did not answer within "
                                 f"{SERVICE_WAIT_S:g} s")
         res = future.result()
-        if not res.success:
-            raise SequenceError(f"{what}: {client.srv_name} refused: {res.message}")
-        return res.message
+        return res.success, res.message
+
+    def arm_when_ready(self, budget_s, stop):
+        """Arm controller_node; retry every ARM_RETRY_S while it refuses for a reason that
+        passes on its own (TRANSIENT_REFUSALS), for at most budget_s [s wall]. Return its
+        message or raise SequenceError with the last refusal."""
+        end = time.monotonic() + budget_s
+        while True:
+            ok, message = self.request(self.arm, "arm")
+            if ok:
+                return message
+            if not message.startswith(TRANSIENT_REFUSALS) or time.monotonic() > end \
+                    or stop():
+                raise SequenceError(f"arm: {self.arm.srv_name} refused: {message}")
+            self.spin(stop, ARM_RETRY_S)
 
     def switch_effort(self, verb):
         """Activate or deactivate effort_controller; return how, or raise SequenceError."""
@@ -157,7 +184,7 @@ def run(args, stop):
                  f"{s.measurements} measurement(s)")
     try:
         s.transition("activated", "effort_controller " + s.switch_effort("activate"))
-        s.transition("arming", s.call(s.arm, "arm") or "armed")
+        s.transition("arming", s.arm_when_ready(SERVICE_WAIT_S, stop) or "armed")
         if not s.spin(lambda: s.state_is("armed") or stop(), SERVICE_WAIT_S):
             raise SequenceError(f"controller_node did not report ARMED (state: "
                                 f"{s.controller_state})")
