@@ -53,7 +53,7 @@ def rendered(n):
     from clhbvs_ros.vision.board_features import BoardFeatureExtractor
     from sim_bridge.physics import BridgePhysics, CameraRenderer
     from .bridge import render_frames
-    from .report import rotation_accuracy
+    from .vision_accuracy import rotation_accuracy
     paper = load_scenario(config_path("scenarios", "paper.yaml"))
     frames = render_frames(n)
     (rot_tag, alpha_tag), _ = rotation_accuracy(paper, frames)

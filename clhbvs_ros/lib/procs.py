@@ -1,7 +1,10 @@
-"""Child processes of the benchmark harness: stopped for sure, never left behind."""
+"""Child processes of the benchmark harness: stopped for sure, never left behind; CPU time."""
 
+import os
 import signal
 import subprocess
+
+_TICK = os.sysconf("SC_CLK_TCK")
 
 
 def stop_process(proc, timeout_s=10.0):
@@ -18,3 +21,13 @@ def stop_process(proc, timeout_s=10.0):
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait()
+
+
+def cpu_s(pid):
+    """Return utime + stime of a process [s] from /proc/<pid>/stat, or None once it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            fields = f.read().rsplit(b")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / _TICK      # fields 14, 15 of proc(5)
