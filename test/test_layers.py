@@ -86,3 +86,36 @@ def test_the_check_sees_an_upward_import():
         "(clhbvs_ros.lib, layer 0)",
         "clhbvs_ros.vision.x (clhbvs_ros.vision, layer 1) imports clhbvs_ros.nodes.cdr "
         "(clhbvs_ros.nodes, layer 2)"]
+
+
+#: the ids of docs/design.md's layer picture
+_PICTURE_IDS = {"bench": "clhbvs_ros.bench", "sim_bridge": "sim_bridge",
+                "nodes": "clhbvs_ros.nodes", "tools": "clhbvs_ros (tools)",
+                "vision": "clhbvs_ros.vision", "core": "clhbvs_ros.core",
+                "lib": "clhbvs_ros.lib"}
+
+
+def group_arrows(graph):
+    """{(group a, group b)}: a module of a imports one of b (a != b)."""
+    return {(group(a), group(b)) for a, targets in graph.items() for b in targets
+            if b not in ("clhbvs_ros", "sim_bridge") and group(a) != group(b)}
+
+
+def picture_arrows(text):
+    """{(group a, group b)} of the ``a --> b`` lines of design.md's mermaid picture."""
+    block = text.split("```mermaid", 1)[1].split("```", 1)[0]
+    arrows = set()
+    for line in block.splitlines():
+        if "-->" in line:
+            a, b = (x.strip() for x in line.split("-->"))
+            arrows.add((_PICTURE_IDS[a], _PICTURE_IDS[b]))
+    return arrows
+
+
+def test_the_design_picture_draws_the_code_s_arrows():
+    """docs/design.md's layer picture has exactly the group-to-group imports of the code."""
+    drawn = picture_arrows((ROOT / "docs" / "design.md").read_text(encoding="utf-8"))
+    code = group_arrows(import_graph())
+    assert drawn - code == set(), f"drawn, not in the code: {sorted(drawn - code)}"
+    assert code - drawn == set(), f"in the code, not drawn: {sorted(code - drawn)}"
+    assert all(LAYERS[a] > LAYERS[b] for a, b in drawn)
