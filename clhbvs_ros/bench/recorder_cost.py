@@ -1,5 +1,6 @@
-"""Where a recorder's time goes at the demo's rates (``python -m clhbvs_ros.bench.cpu
---recorder-costs``).
+"""Where a recorder's time goes at the demo's rates.
+
+Run by ``python -m clhbvs_ros.bench.cpu --recorder-costs``.
 
 The per-message cost [us] of what it may do with a message (decode + re-encode through the
 rosbags typestore, the canonical-length walk of :mod:`clhbvs_ros.lib.cdr`, rosbags'

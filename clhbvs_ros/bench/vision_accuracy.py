@@ -1,6 +1,8 @@
-"""Accuracy against the truth and against the peers: the homography decomposition under
-pixel noise (ours vs OpenCV's), R_tilde / alpha_1 from the node's detector on rendered
-frames, and the ViSP harness (bench/visp/visp_bench.cpp). Used by
+"""Accuracy against the truth and against the peers.
+
+The homography decomposition under pixel noise (ours vs OpenCV's), R_tilde / alpha_1 from
+the node's detector on rendered frames, and the ViSP harness (bench/visp/visp_bench.cpp).
+Used by
 :mod:`clhbvs_ros.bench.report` and :mod:`clhbvs_ros.bench.board`.
 """
 

@@ -126,9 +126,12 @@ class Sequencer:
         return res.success, res.message
 
     def arm_when_ready(self, budget_s, stop):
-        """Arm controller_node; retry every ARM_RETRY_S while it refuses for a reason that
-        passes on its own (TRANSIENT_REFUSALS), for at most budget_s [s wall]. Return its
-        message or raise SequenceError with the last refusal."""
+        """Arm controller_node; return its message or raise SequenceError.
+
+        Retried every ARM_RETRY_S while controller_node refuses for a reason that passes on
+        its own (TRANSIENT_REFUSALS), for at most budget_s [s wall]; the error names the
+        last refusal.
+        """
         end = time.monotonic() + budget_s
         while True:
             ok, message = self.request(self.arm, "arm")
