@@ -5,11 +5,14 @@ Usage (from the activated venv; ``ros2 run clhbvs_ros calibrate_hand_eye`` takes
     python -m clhbvs_ros.calibrate_hand_eye --simulate --scenario config/scenarios/paper.yaml \
         --views 15 --pixel-noise 0.3 --seed 0 --out DIR
     python -m clhbvs_ros.calibrate_hand_eye --bag BAG --scenario FILE --out DIR
+    python -m clhbvs_ros.calibrate_hand_eye --live --scenario FILE --views 15 --out DIR
 
 The views: generated around the scenario's tag with its true mount (``--simulate``), or the
 still moments of a recorded bag (``/joint_states`` + feature_node's ``/features/corners``,
-recorded while the user guides the arm from pose to pose). The scenario gives K, the tag's
-side and the robot.
+recorded while the user guides the arm from pose to pose), or taken from the live topics
+while the user guides the arm (``--live``: a view whenever the arm has been still, the tag
+is seen and the pose is new; :mod:`clhbvs_ros.core.view_collector`). The scenario gives K,
+the tag's side and the robot.
 
 Writes DIR/report.json (per method: ``rotation_error_deg`` and ``translation_error_mm``
 against the truth in simulation, residual px), DIR/residuals.png (per view) and
@@ -214,10 +217,14 @@ def main(argv=None):
     src.add_argument("--simulate", action="store_true",
                      help="generate views around the scenario's tag with its true mount")
     src.add_argument("--bag", help="a recorded bag with /joint_states and /features/corners")
+    src.add_argument("--live", action="store_true",
+                     help="take the views from the live topics while the arm is guided "
+                     "(until --views views or Ctrl-C)")
     ap.add_argument("--scenario", required=True, help="scenario YAML (K, tag side, robot)")
     ap.add_argument("--out", required=True, help="directory for report.json, residuals.png, "
                     "scenario.yaml")
-    ap.add_argument("--views", type=int, default=15, help="simulate: views to generate")
+    ap.add_argument("--views", type=int, default=15,
+                    help="simulate: views to generate; live: views to take")
     ap.add_argument("--pixel-noise", type=float, default=0.3,
                     help="simulate: corner noise std [px]")
     ap.add_argument("--seed", type=int, default=0, help="simulate: random seed")
@@ -225,9 +232,22 @@ def main(argv=None):
                     help="simulate: general poses, or rotations about the optical axis only "
                     "(a degenerate set)")
     ap.add_argument("--still-s", type=float, default=0.5,
-                    help="bag: the arm still this long makes a view [s]")
+                    help="bag, live: the arm still this long makes a view [s]")
     ap.add_argument("--joint-prefix", default=None,
-                    help="bag: joint-name prefix (default: the model's)")
+                    help="bag, live: joint-name prefix (default: the model's)")
+    ap.add_argument("--namespace", default="",
+                    help="live: the nodes' namespace (franka.launch.py's namespace:=NS); "
+                    "relative topic names go under it")
+    ap.add_argument("--joint-states-topic", default="joint_states",
+                    help="live: joint states (an FR3 under franka_ros2: "
+                    "franka/joint_states, the 1 kHz stream)")
+    ap.add_argument("--features-topic", default="features/corners",
+                    help="live: feature_node's corners")
+    ap.add_argument("--still-speed", type=float, default=0.01,
+                    help="live: still below this joint speed (norm) [rad/s]")
+    ap.add_argument("--min-rotation-deg", type=float, default=5.0,
+                    help="live: a new view rotates the flange this much from every view "
+                    "taken [deg]")
     args = ap.parse_args(argv)
     try:
         if args.views < 1:
@@ -249,6 +269,11 @@ def main(argv=None):
             robot = RobotModel(sc.model_path, sc.ee_frame)
             prefix = args.joint_prefix or model_names(sc.model_path)[0]
             names = [f"{prefix}joint{i}" for i in range(1, 8)]
+        if args.live:
+            from clhbvs_ros.hand_eye_live import check_options, main_views
+            check_options(args)
+            views = main_views(args, robot, names, meta)
+        elif args.bag:
             if not os.path.exists(args.bag):
                 raise CalibrationError(f"--bag: no such bag {args.bag!r}")
             views = views_from_bag(args.bag, robot, names, args.still_s)
