@@ -182,3 +182,19 @@ def test_bad_options_are_refused():
     for kw in ({"n_views": 0}, {"still_speed": 0.0}, {"still_s": -1.0}):
         with pytest.raises(ValueError):
             ViewCollector(ee_pose, **{"n_views": 3, **kw})
+
+
+@pytest.mark.parametrize("args, expect", [
+    (["--still-speed", "0"], "--still-speed must be > 0"),
+    (["--still-s", "-1"], "--still-s must be > 0"),
+    (["--min-rotation-deg", "200"], "--min-rotation-deg must be in [0, 180)"),
+    (["--namespace", "a b"], "--namespace must be a ROS name"),
+    (["--features-topic", "features corners"], "--features-topic must be a ROS topic name")])
+def test_the_cli_refuses_bad_live_options_before_it_subscribes(tmp_path, capsys, args, expect):
+    from conftest import PAPER_SCENARIO
+    from clhbvs_ros.calibrate_hand_eye import main
+    out = tmp_path / "cal"
+    assert main(["--live", "--scenario", PAPER_SCENARIO, "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expect in err[0], err
+    assert not out.exists()
