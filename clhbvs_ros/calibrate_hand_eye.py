@@ -9,7 +9,7 @@ Usage (from the activated venv; ``ros2 run clhbvs_ros calibrate_hand_eye`` takes
 The views: generated around the scenario's tag with its true mount (``--simulate``), or the
 still moments of a recorded bag (``/joint_states`` + feature_node's ``/features/corners``,
 recorded while the user guides the arm from pose to pose). The scenario gives K, the tag's
-side and the robot.
+side (or its board, ``tag.board``: every seen corner with its point id) and the robot.
 
 Writes DIR/report.json (per method: ``rotation_error_deg`` and ``translation_error_mm``
 against the truth in simulation, residual px), DIR/residuals.png (per view) and
@@ -27,7 +27,7 @@ import sys
 import numpy as np
 
 from clhbvs_ros.core.hand_eye import (CalibrationError, OPENCV_METHODS, View, calibrate,
-                                      errors_against)
+                                      errors_against, still_points)
 
 #: corners of a still arm: joint speed below this [rad/s] over the still window
 STILL_SPEED = 0.01
@@ -52,6 +52,7 @@ def report(cal, truth=None, meta=None):
         methods[name] = entry
     out = dict(meta or {})
     out.update({"views_used": len(cal.views),
+                "points_per_view": [len(v.pixels) for v in cal.views],
                 "views_rejected": [{"index": i, "reason": r} for i, r in cal.rejected],
                 "best_opencv": cal.best_opencv, "methods": methods})
     if truth is not None:
@@ -133,11 +134,12 @@ def _summary(rep):
 
 
 # -- view sources -----------------------------------------------------------------------------
-def views_from_bag(path, robot, joint_names, still_s=0.5):
+def views_from_bag(path, robot, joint_names, still_s=0.5, board=False):
     """Return the views at the still moments of a bag (joint states + feature_node's corners).
 
     A view per still interval (every joint slower than STILL_SPEED for ``still_s``): the
-    median corners of the interval's frames and the median joint positions.
+    median corners of the interval's frames and the median joint positions. ``board``: the
+    corners are a board's, each with its point id in z (feature_node's ``board_tag_ids``).
     """
     from clhbvs_ros.bag_plot import read_bag
     bag = read_bag(path, ("/joint_states", "/franka/joint_states", "/features/corners"))
@@ -158,13 +160,18 @@ def views_from_bag(path, robot, joint_names, still_s=0.5):
     frames = []
     for _, m in corners:
         t = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
-        pts = np.array([[p.x, p.y] for p in m.polygon.points]) if m.polygon.points else None
+        pts = np.array([[p.x, p.y, p.z] if board else [p.x, p.y] for p in m.polygon.points]) \
+            if m.polygon.points else None
         frames.append((t, pts))
     return views_from_stream(t_js, q_js, frames, robot, still_s)
 
 
 def views_from_stream(t_js, q_js, frames, robot, still_s):
-    """Group corner frames (t, (4, 2) or None) into views at the arm's still intervals."""
+    """Group corner frames (t, points or None) into views at the arm's still intervals.
+
+    ``points``: (4, 2) [u, v] of one tag, or (M, 3) [u, v, point id] of a board
+    (:func:`~clhbvs_ros.core.hand_eye.still_points`).
+    """
     speed = np.zeros(len(t_js))
     if len(t_js) > 1:
         dq = np.abs(np.diff(q_js, axis=0)) / np.maximum(np.diff(t_js), 1e-6)[:, None]
@@ -174,11 +181,10 @@ def views_from_stream(t_js, q_js, frames, robot, still_s):
 
     def close_group():
         if group and group[-1][0] - group[0][0] >= still_s:
-            found = [p for _, p, _ in group if p is not None and len(p) == 4]
+            pix, ids = still_points([p for _, p, _ in group])
             q = np.median([qq for _, _, qq in group], axis=0)
             b_R_e, b_t_e = robot.ee_pose(q)
-            pix = np.median(found, axis=0) if len(found) * 2 >= len(group) else None
-            views.append(View(b_R_e, b_t_e, pix, q, group[0][0]))
+            views.append(View(b_R_e, b_t_e, pix, q, group[0][0], ids=ids))
         group.clear()
 
     for t, pix in frames:
@@ -236,7 +242,8 @@ def main(argv=None):
             raise CalibrationError(f"--pixel-noise must be >= 0, got {args.pixel_noise}")
         sc = load_scenario(args.scenario)
         meta = {"scenario": os.path.abspath(args.scenario), "K": sc.K.tolist(),
-                "tag_side_m": sc.tag_side_m, "methods_opencv": list(OPENCV_METHODS)}
+                "tag_side_m": sc.tag_side_m, "methods_opencv": list(OPENCV_METHODS),
+                "board_tag_ids": list(sc.board.tag_ids) if sc.board is not None else None}
         truth = None
         if args.simulate:
             views = _simulate(args, sc)
@@ -251,9 +258,9 @@ def main(argv=None):
             names = [f"{prefix}joint{i}" for i in range(1, 8)]
             if not os.path.exists(args.bag):
                 raise CalibrationError(f"--bag: no such bag {args.bag!r}")
-            views = views_from_bag(args.bag, robot, names, args.still_s)
+            views = views_from_bag(args.bag, robot, names, args.still_s, sc.board is not None)
             meta.update(source=f"bag {os.path.abspath(args.bag)}")
-        cal = calibrate(sc.K, sc.tag_side_m, views)
+        cal = calibrate(sc.K, sc.tag_side_m, views, sc.board)
         rep = _write(args, cal, truth, meta)
     except (ScenarioError, CalibrationError) as exc:
         print(f"calibrate_hand_eye: error: {exc}", file=sys.stderr)

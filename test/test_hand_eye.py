@@ -141,7 +141,8 @@ def test_offline_sim_images_with_the_true_mount_and_servos_with_the_believed_one
 
 def _write_bag(path, views, names, still_s=1.0, move_s=0.5, rate=100.0, cam_rate=30.0):
     """A bag like a guided calibration: the arm still at each view (corners at 30 Hz) and
-    moving between views (corners of a moving arm: not a view)."""
+    moving between views (corners of a moving arm: not a view). Views with ids (a board)
+    publish them in z, as feature_node does."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import get_typestore, Stores
     ts = get_typestore(Stores.ROS2_JAZZY)
@@ -171,9 +172,10 @@ def _write_bag(path, views, names, still_s=1.0, move_s=0.5, rate=100.0, cam_rate
                             JS.__msgtype__))
                 if i % int(rate / cam_rate) == 0:
                     pts = v.pixels if qa is qb else v.pixels + 5.0 * i / n
+                    z = np.zeros(len(pts)) if v.ids is None else v.ids   # a board: point ids
                     out.append((t + 1e-4, c_px, Poly(header=header(t), polygon=Polygon(
-                        points=[P32(x=float(a), y=float(b), z=0.0) for a, b in pts])),
-                        Poly.__msgtype__))
+                        points=[P32(x=float(a), y=float(b), z=float(c))
+                                for (a, b), c in zip(pts, z)])), Poly.__msgtype__))
                 t += 1.0 / rate
     for tt, conn, msg, kind in sorted(out, key=lambda m: m[0]):
         w.write(conn, int(tt * 1e9), ts.serialize_cdr(msg, kind))

@@ -7,8 +7,10 @@ Usage: ``python -m clhbvs_ros.bench.hand_eye [--scenario FILE ...] [--seeds N] [
    --simulate --seed S``): the median over the seeds of each method's rotation and
    translation error against the true mount, and the refined result's ratio to the best
    OpenCV method (the lower median among the five, separately in rotation and translation).
+   A board scenario (``tag.board``) uses every seen corner; the same views restricted to
+   the corners of the tag that holds Q give the one-tag comparison.
 2. ``--views-sweep``: the refined result's median errors against the number of views (how
-   many views reach 0.1 deg).
+   many views reach 0.1 deg); for a board also those of its views' one tag.
 3. ``--health``: the smallest hand-eye error the calibration health check flags. Offline
    runs of the first segment (25 s, torque limits and latency compensation on) with only
    the controller's mount perturbed (rotation about each camera axis, translation along
@@ -26,25 +28,37 @@ import numpy as np
 
 
 def run(scenario, views, noise, seeds):
-    """Return {method: (rotation errors [deg], translation errors [mm])} over the seeds."""
-    from ..core.hand_eye import calibrate, errors_against, simulate_views
+    """Return {method: (rotation errors [deg], translation errors [mm])} over the seeds.
+
+    A board scenario adds ``one_tag``: {method: (...)} of the same views restricted to the
+    corners of the tag that holds Q (views without it dropped).
+    """
+    from ..core.hand_eye import calibrate, errors_against, simulate_views, tag_views
     from ..core.robot_model import RobotModel
     robot = RobotModel(scenario.model_path, scenario.ee_frame)
+    board = scenario.board
     out = {}
-    for seed in seeds:
-        cal = calibrate(scenario.K, scenario.tag_side_m,
-                        simulate_views(scenario, robot, views, noise, seed))
+
+    def add(into, cal):
         for name, res in cal.methods.items():
             r, t = errors_against(res, scenario.true_e_R_c, scenario.true_e_t_c)
-            out.setdefault(name, ([], []))
-            out[name][0].append(r)
-            out[name][1].append(t)
+            into.setdefault(name, ([], []))
+            into[name][0].append(r)
+            into[name][1].append(t)
+    for seed in seeds:
+        sim = simulate_views(scenario, robot, views, noise, seed)
+        add(out, calibrate(scenario.K, scenario.tag_side_m, sim, board))
+        if board is not None:
+            q_tag = board.tag_ids.index(board.tag_of(scenario.feature_index))
+            add(out.setdefault("one_tag", {}),
+                calibrate(scenario.K, scenario.tag_side_m, tag_views(sim, q_tag), board))
     return out
 
 
 def medians(errs):
     """Return {method: (median rotation [deg], median translation [mm])} and the ratios."""
-    med = {n: (float(np.median(r)), float(np.median(t))) for n, (r, t) in errs.items()}
+    med = {n: (float(np.median(e[0])), float(np.median(e[1]))) for n, e in errs.items()
+           if n != "one_tag"}
     closed = {n: v for n, v in med.items() if n != "refined"}
     best_r = min(closed, key=lambda n: closed[n][0])
     best_t = min(closed, key=lambda n: closed[n][1])
@@ -123,10 +137,10 @@ def main(argv=None):
     for path in args.scenario:
         sc = load_scenario(path)
         t0 = time.perf_counter()
-        med, (best_r, best_t), ratio = medians(run(sc, args.views, args.pixel_noise,
-                                                   range(args.seeds)))
+        errs = run(sc, args.views, args.pixel_noise, range(args.seeds))
+        med, (best_r, best_t), ratio = medians(errs)
         wall = time.perf_counter() - t0
-        print(f"\n{path} ({wall / args.seeds:.1f} s per calibration)")
+        print(f"\n{path} ({wall / args.seeds:.1f} s per seed)")
         print("| method | median rotation error [deg] | median translation error [mm] |")
         print("|---|---|---|")
         for name, (r, t) in med.items():
@@ -134,15 +148,29 @@ def main(argv=None):
         print(f"refined / best OpenCV: rotation {ratio[0]:.2f} (vs {best_r}), translation "
               f"{ratio[1]:.3f} (vs {best_t})")
         result[path] = {"medians": med, "ratio": ratio, "best": [best_r, best_t]}
+        if "one_tag" in errs:
+            one = medians(errs["one_tag"])[0]
+            print(f"the same views, Q's tag only (4 corners): refined "
+                  f"{one['refined'][0]:.3f} deg {one['refined'][1]:.2f} mm; best closed form "
+                  f"{min(v[0] for n, v in one.items() if n != 'refined'):.3f} deg")
+            result[path]["one_tag_medians"] = one
         if args.views_sweep:
-            print("| views | refined median rotation [deg] | translation [mm] |")
-            print("|---|---|---|")
-            sweep = {}
+            board = sc.board is not None
+            print("| views | refined median rotation [deg] | translation [mm] |"
+                  + (" Q's tag only: rotation [deg] | translation [mm] |" if board else ""))
+            print("|---|---|---|" + ("---|---|" if board else ""))
+            sweep, sweep_one = {}, {}
             for n in [int(v) for v in args.views_sweep.split(",")]:
-                m, _, _ = medians(run(sc, n, args.pixel_noise, range(args.seeds)))
-                sweep[n] = m["refined"]
-                print(f"| {n} | {m['refined'][0]:.3f} | {m['refined'][1]:.2f} |")
+                e = run(sc, n, args.pixel_noise, range(args.seeds))
+                sweep[n] = medians(e)[0]["refined"]
+                row = f"| {n} | {sweep[n][0]:.3f} | {sweep[n][1]:.2f} |"
+                if board:
+                    sweep_one[n] = medians(e["one_tag"])[0]["refined"]
+                    row += f" {sweep_one[n][0]:.3f} | {sweep_one[n][1]:.2f} |"
+                print(row, flush=True)
             result[path]["views_sweep"] = sweep
+            if board:
+                result[path]["views_sweep_one_tag"] = sweep_one
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:
             json.dump(result, f, indent=1)

@@ -1,16 +1,21 @@
-"""Eye-in-hand calibration from the servoing tag: the camera mount ``flange_T_camera``.
+"""Eye-in-hand calibration from the servoing target: the camera mount ``flange_T_camera``.
 
 The paper takes the extrinsics c_R_e, c_t_e as "available from offline calibration"
-(Section II); this module computes them from views of the AprilTag the servo uses.
+(Section II); this module computes them from views of the target the servo uses: one
+AprilTag, or a board of several (the scenario's ``tag.board``, :mod:`clhbvs_ros.core.board`).
 
-A view is the flange pose ``b_T_e`` (forward kinematics of a joint state) and the tag's four
-corners in the image (Q1..Q4, the AprilTag library's order lb, rb, rt, lt). The unknowns are
-the mount ``X = e_T_c`` and the tag's pose ``Y = b_T_t`` in the base, with
+A view is the flange pose ``b_T_e`` (forward kinematics of a joint state) and the target's
+points seen in the image: a tag's four corners (Q1..Q4, the AprilTag library's order lb, rb,
+rt, lt), or a board's corners of the tags seen, each with its point id (``4 i + c``, corner c
+of the board's i-th tag, as feature_node publishes them). The target's frame {T} is the
+tag's (centre, z = 0 on the tag) or the board's (``tag.board.origin`` / ``R``). The unknowns
+are the mount ``X = e_T_c`` and the target's pose ``Y = b_T_t`` in the base, with
 ``b_T_e(i) X c_T_t(i) = Y`` for every view i (AX = XB after eliminating Y).
 
-* closed forms: OpenCV's five ``calibrateHandEye`` methods on per-view IPPE tag poses;
-* ``refined``: joint least squares (scipy.optimize.least_squares) of X and Y on the corners'
-  reprojection errors, started from the closed form with the smallest residual.
+* closed forms: OpenCV's five ``calibrateHandEye`` methods on per-view target poses (IPPE
+  on 4 points; with more, IPPE then ``SOLVEPNP_ITERATIVE`` on all of them);
+* ``refined``: joint least squares (scipy.optimize.least_squares) of X and Y on every seen
+  point's reprojection error, started from the closed form with the smallest residual.
 
 Each method's residual is the RMS reprojection error with the tag pose Y fitted for its X.
 Degenerate view sets raise :class:`CalibrationError` with one line saying what is missing.
@@ -35,6 +40,8 @@ OPENCV_METHODS = {
     "daniilidis": cv2.CALIB_HAND_EYE_DANIILIDIS,
 }
 MIN_VIEWS = 3
+#: a view needs at least this many target points (a pose from coplanar points)
+MIN_POINTS = 4
 #: a view closer than this to an accepted one (both rotation and translation) adds nothing
 MIN_ROTATION_DEG = 2.0
 MIN_TRANSLATION_M = 0.005
@@ -49,13 +56,25 @@ class CalibrationError(ValueError):
 
 @dataclass
 class View:
-    """One view: the flange pose in {B} and the tag corners seen there (None: not found)."""
+    """One view: the flange pose ``b_T_e`` in {B} [m] and the target points seen there.
+
+    ``pixels`` (M, 2) [px]: with ``ids`` None, all of the target's points in order (a tag:
+    Q1..Q4); with ``ids`` (M,), the point ids of the rows (a board: ``4 i + c``). None: the
+    target was not found.
+    """
 
     b_R_e: np.ndarray
     b_t_e: np.ndarray
-    pixels: np.ndarray = None            # (4, 2) Q1..Q4 [px]
-    q: np.ndarray = None                 # joint positions, when known
-    stamp: float = 0.0
+    pixels: np.ndarray = None            # (M, 2) [px]
+    q: np.ndarray = None                 # joint positions [rad], when known
+    stamp: float = 0.0                   # [s]
+    ids: np.ndarray = None               # (M,) point ids of the rows of pixels (None: 0..M-1)
+
+    def point_ids(self):
+        """(M,) point ids of the rows of ``pixels`` (0..M-1 without ``ids``)."""
+        if self.ids is None:
+            return np.arange(len(self.pixels))
+        return np.asarray(self.ids, dtype=int).ravel()
 
 
 @dataclass
@@ -86,6 +105,18 @@ def tag_model(side):
     return np.array([[-h, -h, 0.0], [h, -h, 0.0], [h, h, 0.0], [-h, h, 0.0]])
 
 
+def target_model(side, board=None):
+    """(N, 3) target points in the target's frame {T} [m], row = point id.
+
+    One tag of side ``side`` [m]: its corners Q1..Q4 (:func:`tag_model`). A board
+    (:class:`~clhbvs_ros.core.board.Board`): its N = 4 x tags points in the board frame
+    (x, y in the board plane, z = 0), ids ``4 i + c``.
+    """
+    if board is None:
+        return tag_model(side)
+    return np.column_stack([board.points_board(), np.zeros(board.n_points)])
+
+
 def rotation_angle_deg(R):
     """Angle of a rotation matrix [deg]."""
     return float(np.degrees(np.linalg.norm(rotation_error(R))))
@@ -93,13 +124,28 @@ def rotation_angle_deg(R):
 
 def tag_pose(K, pixels, side):
     """(c_R_t, c_t_t) of the tag from its corners (IPPE, the better of its two solutions)."""
-    obj = tag_model(side)
-    n, rvecs, tvecs, errs = cv2.solvePnPGeneric(
-        obj, np.asarray(pixels, dtype=np.float64).reshape(4, 1, 2), np.asarray(K, float),
-        None, flags=cv2.SOLVEPNP_IPPE)
+    return target_pose(K, pixels, tag_model(side))
+
+
+def target_pose(K, pixels, t_points):
+    """(c_R_t, c_t_t [m]) of the target from M >= 4 pixels (M, 2) of its points (M, 3) in {T}.
+
+    IPPE (``cv2.solvePnPGeneric``, the better of its two planar solutions); with more than
+    4 points, refined by ``SOLVEPNP_ITERATIVE`` (Levenberg-Marquardt on all points).
+    """
+    obj = np.asarray(t_points, dtype=np.float64).reshape(-1, 3)
+    img = np.asarray(pixels, dtype=np.float64).reshape(-1, 1, 2)
+    K = np.asarray(K, float)
+    n, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, img, K, None, flags=cv2.SOLVEPNP_IPPE)
     best = int(np.argmin(np.asarray(errs).ravel())) if n > 1 else 0
-    R, _ = cv2.Rodrigues(rvecs[best])
-    return R, tvecs[best].ravel()
+    rvec, tvec = rvecs[best], tvecs[best]
+    if len(obj) > 4:
+        ok, r, t = cv2.solvePnP(obj, img, K, None, rvec.copy(), tvec.copy(),
+                                useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
+        if ok:
+            rvec, tvec = r, t
+    R, _ = cv2.Rodrigues(rvec)
+    return R, np.asarray(tvec).ravel()
 
 
 def _motion_axes(views):
@@ -108,17 +154,37 @@ def _motion_axes(views):
     return np.array([rotation_error(R0.T @ v.b_R_e) for v in views[1:]])
 
 
-def select_views(views):
+def _points_problem(view, n_points):
+    """Why a view's points cannot give a pose ("" if they can); ``n_points``: the target's N."""
+    what = "tag" if n_points == 4 else "board"
+    if view.pixels is None:
+        return f"{what} not found"
+    pix = np.asarray(view.pixels, dtype=float)
+    if pix.ndim != 2 or pix.shape[1] != 2 or not np.all(np.isfinite(pix)):
+        return f"{what} not found (pixels of shape {pix.shape}, not (M, 2) finite)"
+    ids = view.point_ids()
+    if view.ids is None and len(pix) != n_points:
+        return f"{what} not found ({len(pix)} points without ids, the target has {n_points})"
+    if len(ids) != len(pix) or (len(ids) and (ids.min() < 0 or ids.max() >= n_points)) \
+            or len(set(ids.tolist())) != len(ids):
+        return f"{what} not found (point ids {ids.tolist()} not distinct ids 0..{n_points - 1})"
+    if len(pix) < MIN_POINTS:
+        return f"{what} not found ({len(pix)} points, a view needs >= {MIN_POINTS})"
+    return ""
+
+
+def select_views(views, n_points=4):
     """Split views into accepted ones and (index, reason) of the rejected.
 
-    Rejected: the tag not found, or within ``MIN_ROTATION_DEG`` and ``MIN_TRANSLATION_M`` of
-    an accepted view (it adds no motion).
+    ``n_points``: the target's number of points N (4: one tag). Rejected: the target not
+    found (fewer than MIN_POINTS valid points), or within ``MIN_ROTATION_DEG`` and
+    ``MIN_TRANSLATION_M`` of an accepted view (it adds no motion).
     """
     accepted, rejected = [], []
     for i, v in enumerate(views):
-        if v.pixels is None or np.asarray(v.pixels).shape != (4, 2) \
-                or not np.all(np.isfinite(v.pixels)):
-            rejected.append((i, "tag not found"))
+        problem = _points_problem(v, n_points)
+        if problem:
+            rejected.append((i, problem))
             continue
         close = [a for a in accepted
                  if rotation_angle_deg(a.b_R_e.T @ v.b_R_e) < MIN_ROTATION_DEG
@@ -130,15 +196,18 @@ def select_views(views):
     return accepted, rejected
 
 
-def check_views(views, n_total=None):
-    """Raise CalibrationError naming what is missing unless ``views`` can be calibrated."""
+def check_views(views, n_total=None, what="tag"):
+    """Raise CalibrationError naming what is missing unless ``views`` can be calibrated.
+
+    ``what``: the target's name in the messages ("tag", "board").
+    """
     n_total = len(views) if n_total is None else n_total
     if not views:
-        raise CalibrationError(f"the tag was not found in any of the {n_total} views: "
-                               f"point the camera at the tag")
+        raise CalibrationError(f"the {what} was not found in any of the {n_total} views: "
+                               f"point the camera at the {what}")
     if len(views) < MIN_VIEWS:
         raise CalibrationError(f"{len(views)} usable views (of {n_total}), at least "
-                               f"{MIN_VIEWS} are needed: add views with the tag in sight")
+                               f"{MIN_VIEWS} are needed: add views with the {what} in sight")
     axes = _motion_axes(views)
     sv = np.linalg.svd(axes, compute_uv=False)
     if sv[0] < np.radians(MIN_ROTATION_DEG):
@@ -163,15 +232,37 @@ def _inv(T):
     return _T(R.T, -R.T @ t)
 
 
-def _project_tag(K, views, obj, X, Y):
-    """Corners' pixels in every view for the mount X = e_T_c and the tag pose Y = b_T_t."""
-    out = np.empty((len(views), len(obj), 2))
-    c_T_e = _inv(X)
-    b_x = obj @ Y[:3, :3].T + Y[:3, 3]
-    for i, v in enumerate(views):
-        c_T_b = c_T_e @ _inv(_T(v.b_R_e, v.b_t_e))
-        out[i] = project(K, b_x @ c_T_b[:3, :3].T + c_T_b[:3, 3])
-    return out
+@dataclass
+class _Observations:
+    """Every seen point of the views, stacked view by view.
+
+    ``view`` (J,) view index, ``point`` (J,) point id, ``pixels`` (J, 2) [px];
+    ``e_T_b`` (n, 4, 4) the inverse flange poses of the views.
+    """
+
+    view: np.ndarray
+    point: np.ndarray
+    pixels: np.ndarray
+    e_T_b: np.ndarray
+
+    @classmethod
+    def of(cls, views):
+        """The observations of ``views`` (each with >= 4 valid points)."""
+        ids = [v.point_ids() for v in views]
+        return cls(np.concatenate([np.full(len(i), k) for k, i in enumerate(ids)]),
+                   np.concatenate(ids),
+                   np.concatenate([np.asarray(v.pixels, dtype=float) for v in views]),
+                   np.array([_inv(_T(v.b_R_e, v.b_t_e)) for v in views]))
+
+
+def _project_target(K, obs, t_points, X, Y):
+    """(J, 2) pixels [px] of the observed points for the mount X = e_T_c and the target
+    pose Y = b_T_t; ``t_points`` (N, 3) the target's points in {T} [m]."""
+    c_T_b = _inv(X)[None] @ obs.e_T_b                       # (n, 4, 4)
+    b_x = t_points[obs.point] @ Y[:3, :3].T + Y[:3, 3]      # (J, 3)
+    c_T_b_j = c_T_b[obs.view]
+    c_x = np.einsum("jab,jb->ja", c_T_b_j[:, :3, :3], b_x) + c_T_b_j[:, :3, 3]
+    return project(K, c_x)
 
 
 def _perturb(T, d):
@@ -190,47 +281,60 @@ def _mean_pose(Ts):
 _SCALE = np.r_[0.1, 0.1, 0.1, 0.01, 0.01, 0.01]
 
 
-def fit_tag(K, views, obj, X):
-    """Tag pose Y = b_T_t minimising the reprojection error for a fixed mount X."""
-    pix = np.array([v.pixels for v in views])
-    Y0 = _mean_pose([_T(v.b_R_e, v.b_t_e) @ X @ _T(*tag_pose(K, v.pixels, obj[1, 0] * 2))
+def _view_pose(K, view, t_points):
+    """(c_R_t, c_t_t) of the target in one view from all its seen points."""
+    return target_pose(K, view.pixels, t_points[view.point_ids()])
+
+
+def fit_target(K, views, t_points, X):
+    """Target pose Y = b_T_t minimising the reprojection error for a fixed mount X = e_T_c.
+
+    ``t_points`` (N, 3): the target's points in {T} [m] (:func:`target_model`).
+    """
+    obs = _Observations.of(views)
+    Y0 = _mean_pose([_T(v.b_R_e, v.b_t_e) @ X @ _T(*_view_pose(K, v, t_points))
                      for v in views])
 
     def res(d):
-        return (_project_tag(K, views, obj, X, _perturb(Y0, d)) - pix).ravel()
+        return (_project_target(K, obs, t_points, X, _perturb(Y0, d)) - obs.pixels).ravel()
     sol = least_squares(res, np.zeros(6), method="lm", x_scale=_SCALE)
     return _perturb(Y0, sol.x)
 
 
-def refine(K, views, obj, X0, Y0):
-    """Joint least squares of X = e_T_c and Y = b_T_t on all corners' reprojection errors."""
-    pix = np.array([v.pixels for v in views])
+def refine(K, views, t_points, X0, Y0):
+    """Joint least squares of X = e_T_c and Y = b_T_t on every seen point's reprojection
+    error [px]; ``t_points`` (N, 3) the target's points in {T} [m]."""
+    obs = _Observations.of(views)
 
     def res(d):
-        return (_project_tag(K, views, obj, _perturb(X0, d[:6]), _perturb(Y0, d[6:]))
-                - pix).ravel()
+        return (_project_target(K, obs, t_points, _perturb(X0, d[:6]), _perturb(Y0, d[6:]))
+                - obs.pixels).ravel()
     sol = least_squares(res, np.zeros(12), method="lm", x_scale=np.tile(_SCALE, 2))
     return _perturb(X0, sol.x[:6]), _perturb(Y0, sol.x[6:])
 
 
-def _result(K, views, obj, X, Y):
-    pix = np.array([v.pixels for v in views])
-    err = np.linalg.norm(_project_tag(K, views, obj, X, Y) - pix, axis=2)   # (n, 4)
-    per_view = np.sqrt(np.mean(err ** 2, axis=1))
+def _result(K, views, t_points, X, Y):
+    obs = _Observations.of(views)
+    err2 = np.sum((_project_target(K, obs, t_points, X, Y) - obs.pixels) ** 2, axis=1)  # (J,)
+    per_view = np.sqrt(np.bincount(obs.view, err2, len(views))
+                       / np.bincount(obs.view, minlength=len(views)))
     return MethodResult(X[:3, :3], X[:3, 3], Y[:3, :3], Y[:3, 3], per_view,
-                        float(np.sqrt(np.mean(err ** 2))))
+                        float(np.sqrt(np.mean(err2))))
 
 
-def calibrate(K, side, views):
+def calibrate(K, side, views, board=None):
     """Calibrate the mount from ``views`` (View list); return a :class:`Calibration`.
 
-    Raises CalibrationError when the views miss something (tag, count, rotation axes).
+    ``side``: the tag's side [m]; ``board``: the scenario's
+    :class:`~clhbvs_ros.core.board.Board` (None: one tag), whose views carry point ids.
+    Every seen point enters the per-view poses and the refinement. Raises
+    CalibrationError when the views miss something (target, count, rotation axes).
     """
     K = np.asarray(K, dtype=float)
-    accepted, rejected = select_views(views)
-    check_views(accepted, len(views))
-    obj = tag_model(side)
-    tags = [tag_pose(K, v.pixels, side) for v in accepted]
+    t_points = target_model(side, board)
+    accepted, rejected = select_views(views, len(t_points))
+    check_views(accepted, len(views), "tag" if board is None else "board")
+    tags = [_view_pose(K, v, t_points) for v in accepted]
     R_g2b = [v.b_R_e for v in accepted]
     t_g2b = [v.b_t_e.reshape(3, 1) for v in accepted]
     R_t2c = [R for R, _ in tags]
@@ -242,14 +346,14 @@ def calibrate(K, side, views):
             continue
         U, _, Vt = np.linalg.svd(R)
         X = _T(U @ Vt, np.asarray(t).ravel())
-        methods[name] = _result(K, accepted, obj, X, fit_tag(K, accepted, obj, X))
+        methods[name] = _result(K, accepted, t_points, X, fit_target(K, accepted, t_points, X))
     if not methods:
         raise CalibrationError("no OpenCV hand-eye method gave a finite solution: the "
                                "views' motions are degenerate")
     best = min(methods, key=lambda n: methods[n].rms_px)
     b = methods[best]
-    X, Y = refine(K, accepted, obj, _T(b.e_R_c, b.e_t_c), _T(b.b_R_t, b.b_t_t))
-    methods["refined"] = _result(K, accepted, obj, X, Y)
+    X, Y = refine(K, accepted, t_points, _T(b.e_R_c, b.e_t_c), _T(b.b_R_t, b.b_t_t))
+    methods["refined"] = _result(K, accepted, t_points, X, Y)
     return Calibration(methods, accepted, rejected, best)
 
 
@@ -290,15 +394,18 @@ def look_at(b_t_c, target, up_hint):
 
 def simulate_views(sc, robot, n_views, pixel_noise=0.0, seed=0, motion="general",
                    max_tries=None, margin_px=10.0):
-    """Generate ``n_views`` accepted views of the scenario's tag with the TRUE mount.
+    """Generate ``n_views`` accepted views of the scenario's target with the TRUE mount.
 
-    Camera positions on a cap around the tag's normal (tilts 10-35 deg, distance 0.8-1.25x
-    the one at q0), the optical axis at the tag with a few cm of offset, rolled +-40 deg;
-    joint positions by inverse kinematics from q0 or the nearest reference. The corners are
-    the offline simulator's pinhole projection of ``tag.corners_world`` plus Gaussian noise
-    of ``pixel_noise`` px. ``motion="one-axis"`` rotates only about the optical axis of q0's
-    view (a degenerate set, for checking the diagnosis). Views the selector rejects (the
-    tag partly outside the image, or too close to another view) are not counted.
+    Camera positions on a cap around the target's normal (tilts 10-35 deg, distance
+    0.8-1.25x the one at q0), the optical axis at the target's centre with a few cm of
+    offset, rolled +-40 deg; joint positions by inverse kinematics from q0 or the nearest
+    reference. The points are the offline simulator's pinhole projection of
+    ``tag.corners_world`` plus Gaussian noise of ``pixel_noise`` px. One tag: its 4 corners
+    at least ``margin_px`` inside the image, else no view. A board (``sc.board``): the tags
+    whose 4 corners are ``margin_px`` inside (as feature_node keeps whole tags), with their
+    point ids; at least one tag. ``motion="one-axis"`` rotates only about the optical axis
+    of q0's view (a degenerate set, for checking the diagnosis). Views the selector rejects
+    (too close to another view) are not counted.
 
     Returns the list of views (with ``q``).
     """
@@ -345,11 +452,60 @@ def simulate_views(sc, robot, n_views, pixel_noise=0.0, seed=0, motion="general"
         if np.any(c_x[:, 2] <= 0.05):
             continue
         uv = project(K, c_x) + rng.normal(0.0, pixel_noise, (len(c_x), 2))
-        if np.any(uv < margin_px) or np.any(uv[:, 0] > W - 1 - margin_px) \
-                or np.any(uv[:, 1] > H - 1 - margin_px):
-            continue
-        view = View(b_R_e, b_t_e, uv, q, float(len(views)))
-        if select_views(views + [view])[1]:
+        inside = (np.all(uv >= margin_px, axis=1) & (uv[:, 0] <= W - 1 - margin_px)
+                  & (uv[:, 1] <= H - 1 - margin_px))
+        if sc.board is None:
+            if not inside.all():
+                continue
+            view = View(b_R_e, b_t_e, uv, q, float(len(views)))
+        else:
+            seen = np.repeat(inside.reshape(-1, 4).all(axis=1), 4)   # whole tags only
+            if not seen.any():
+                continue
+            view = View(b_R_e, b_t_e, uv[seen], q, float(len(views)),
+                        ids=np.flatnonzero(seen))
+        if select_views(views + [view], 4 if sc.board is None else len(c_x))[1]:
             continue                                      # adds nothing
         views.append(view)
     return views
+
+
+def tag_views(views, tag_index):
+    """The views restricted to the corners of the board's ``tag_index``-th tag (ids
+    ``4 tag_index + c``), views without them dropped: the same views as one tag would
+    give them (calibrate with the same board)."""
+    want = np.arange(4 * tag_index, 4 * tag_index + 4)
+    out = []
+    for v in views:
+        keep = np.isin(v.point_ids(), want)
+        if keep.sum() == 4:
+            out.append(View(v.b_R_e, v.b_t_e, np.asarray(v.pixels)[keep], v.q, v.stamp,
+                            ids=v.point_ids()[keep]))
+    return out
+
+
+def still_points(frames):
+    """The target's points of a still interval: the median over its frames.
+
+    ``frames``: per frame the points as feature_node publishes them, None or an empty array
+    when nothing was found: (4, 2) [u, v] of one tag (Q1..Q4), or (M, 3) [u, v, point id] of
+    a board. One tag: the median of the frames with 4 corners, if at least half of the
+    frames have them. A board: per point id, the median over the frames that see it, the
+    ids seen in at least half of the frames. Returns ``(pixels, ids)``: ((4, 2), None) or
+    ((M, 2), (M,)) ids ascending; (None, None) when nothing qualifies (fewer than
+    MIN_POINTS board points).
+    """
+    found = [np.asarray(p, dtype=float) for p in frames if p is not None and len(p)]
+    if not found or found[0].shape[1] == 2:
+        tag = [p for p in found if len(p) == 4]
+        if tag and len(tag) * 2 >= len(frames):
+            return np.median(tag, axis=0), None
+        return None, None
+    by_id = {}
+    for p in found:
+        for u, v, i in p:
+            by_id.setdefault(int(round(i)), []).append((u, v))
+    ids = sorted(i for i, uv in by_id.items() if len(uv) * 2 >= len(frames))
+    if len(ids) < MIN_POINTS:
+        return None, None
+    return np.array([np.median(by_id[i], axis=0) for i in ids]), np.array(ids)
