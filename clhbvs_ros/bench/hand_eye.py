@@ -31,7 +31,8 @@ def run(scenario, views, noise, seeds):
     """Return {method: (rotation errors [deg], translation errors [mm])} over the seeds.
 
     A board scenario adds ``one_tag``: {method: (...)} of the same views restricted to the
-    corners of the tag that holds Q (views without it dropped).
+    corners of the tag that holds Q (views without it dropped), and ``points_per_view``:
+    the points of every accepted view.
     """
     from ..core.hand_eye import calibrate, errors_against, simulate_views, tag_views
     from ..core.robot_model import RobotModel
@@ -47,8 +48,10 @@ def run(scenario, views, noise, seeds):
             into[name][1].append(t)
     for seed in seeds:
         sim = simulate_views(scenario, robot, views, noise, seed)
-        add(out, calibrate(scenario.K, scenario.tag_side_m, sim, board))
+        cal = calibrate(scenario.K, scenario.tag_side_m, sim, board)
+        add(out, cal)
         if board is not None:
+            out.setdefault("points_per_view", []).extend(len(v.pixels) for v in cal.views)
             q_tag = board.tag_ids.index(board.tag_of(scenario.feature_index))
             add(out.setdefault("one_tag", {}),
                 calibrate(scenario.K, scenario.tag_side_m, tag_views(sim, q_tag), board))
@@ -58,7 +61,7 @@ def run(scenario, views, noise, seeds):
 def medians(errs):
     """Return {method: (median rotation [deg], median translation [mm])} and the ratios."""
     med = {n: (float(np.median(e[0])), float(np.median(e[1]))) for n, e in errs.items()
-           if n != "one_tag"}
+           if n not in ("one_tag", "points_per_view")}
     closed = {n: v for n, v in med.items() if n != "refined"}
     best_r = min(closed, key=lambda n: closed[n][0])
     best_t = min(closed, key=lambda n: closed[n][1])
@@ -154,6 +157,10 @@ def main(argv=None):
                   f"{one['refined'][0]:.3f} deg {one['refined'][1]:.2f} mm; best closed form "
                   f"{min(v[0] for n, v in one.items() if n != 'refined'):.3f} deg")
             result[path]["one_tag_medians"] = one
+            pts, n_all = np.asarray(errs["points_per_view"]), sc.board.n_points
+            print(f"points per view: mean {np.mean(pts):.2f}, {np.mean(pts == n_all):.0%} of "
+                  f"the {len(pts)} views with all {n_all}, fewest {pts.min()}")
+            result[path]["points_per_view"] = pts.tolist()
         if args.views_sweep:
             board = sc.board is not None
             print("| views | refined median rotation [deg] | translation [mm] |"
