@@ -247,7 +247,7 @@ class _Observations:
 
     @classmethod
     def of(cls, views):
-        """The observations of ``views`` (each with >= 4 valid points)."""
+        """Stack the observations of ``views`` (each with >= 4 valid points)."""
         ids = [v.point_ids() for v in views]
         return cls(np.concatenate([np.full(len(i), k) for k, i in enumerate(ids)]),
                    np.concatenate(ids),
@@ -256,8 +256,10 @@ class _Observations:
 
 
 def _project_target(K, obs, t_points, X, Y):
-    """(J, 2) pixels [px] of the observed points for the mount X = e_T_c and the target
-    pose Y = b_T_t; ``t_points`` (N, 3) the target's points in {T} [m]."""
+    """(J, 2) pixels [px] of the observed points for the mount X = e_T_c and pose Y = b_T_t.
+
+    ``t_points`` (N, 3): the target's points in {T} [m].
+    """
     c_T_b = _inv(X)[None] @ obs.e_T_b                       # (n, 4, 4)
     b_x = t_points[obs.point] @ Y[:3, :3].T + Y[:3, 3]      # (J, 3)
     c_T_b_j = c_T_b[obs.view]
@@ -302,8 +304,10 @@ def fit_target(K, views, t_points, X):
 
 
 def refine(K, views, t_points, X0, Y0):
-    """Joint least squares of X = e_T_c and Y = b_T_t on every seen point's reprojection
-    error [px]; ``t_points`` (N, 3) the target's points in {T} [m]."""
+    """Joint least squares of X = e_T_c and Y = b_T_t on every seen point's error [px].
+
+    ``t_points`` (N, 3): the target's points in {T} [m]; returns (X, Y).
+    """
     obs = _Observations.of(views)
 
     def res(d):
@@ -471,9 +475,11 @@ def simulate_views(sc, robot, n_views, pixel_noise=0.0, seed=0, motion="general"
 
 
 def tag_views(views, tag_index):
-    """The views restricted to the corners of the board's ``tag_index``-th tag (ids
-    ``4 tag_index + c``), views without them dropped: the same views as one tag would
-    give them (calibrate with the same board)."""
+    """Restrict the views to the corners of the board's ``tag_index``-th tag.
+
+    The ids ``4 tag_index + c``; views without all four are dropped: the same views as one
+    tag would give them (calibrate with the same board).
+    """
     want = np.arange(4 * tag_index, 4 * tag_index + 4)
     out = []
     for v in views:
@@ -485,7 +491,7 @@ def tag_views(views, tag_index):
 
 
 def still_points(frames):
-    """The target's points of a still interval: the median over its frames.
+    """Return the target's points of a still interval: the median over its frames.
 
     ``frames``: per frame the points as feature_node publishes them, None or an empty array
     when nothing was found: (4, 2) [u, v] of one tag (Q1..Q4), or (M, 3) [u, v, point id] of
