@@ -25,7 +25,7 @@ def _stamp(header):
 
 def collect(robot, names, n_views, namespace="", joint_states_topic="joint_states",
             features_topic="features/corners", still_speed=0.01, still_s=0.5,
-            min_rotation_deg=5.0, out=None):
+            min_rotation_deg=5.0, out=None, board=False):
     """Collect views from the live topics; return (views, collector).
 
     ``out(line)`` prints a line (default: stdout, flushed). Topic names resolve in
@@ -43,7 +43,8 @@ def collect(robot, names, n_views, namespace="", joint_states_topic="joint_state
         else:
             print(line, flush=True)
 
-    col = ViewCollector(robot.ee_pose, n_views, still_speed, still_s, min_rotation_deg)
+    col = ViewCollector(robot.ee_pose, n_views, still_speed, still_s, min_rotation_deg,
+                        board=board)
     stop = {"signal": None}
 
     def on_signal(signum, frame):
@@ -81,7 +82,10 @@ def collect(robot, names, n_views, namespace="", joint_states_topic="joint_state
 
     def on_corners(msg):
         pts = msg.polygon.points
-        pix = [[p.x, p.y] for p in pts] if len(pts) == 4 else None
+        if board:                        # every seen point, its id in z (feature_node)
+            pix = [[p.x, p.y, p.z] for p in pts] or None
+        else:
+            pix = [[p.x, p.y] for p in pts] if len(pts) == 4 else None
         report(col.corners(_stamp(msg.header), pix))
 
     sub_js = node.create_subscription(JointState, joint_states_topic, on_js, qos(1000))
@@ -136,11 +140,11 @@ def check_options(args):
                                    f"got {v!r}")
 
 
-def main_views(args, robot, names, meta):
+def main_views(args, robot, names, meta, board=False):
     """Return the views of ``calibrate_hand_eye --live`` (``args``: its options); fill ``meta``."""
     views, col = collect(robot, names, args.views, args.namespace, args.joint_states_topic,
                          args.features_topic, args.still_speed, args.still_s,
-                         args.min_rotation_deg)
+                         args.min_rotation_deg, board=board)
     meta.update(source="live", views_requested=args.views,
                 joint_states_topic=args.joint_states_topic,
                 features_topic=args.features_topic, namespace=args.namespace,

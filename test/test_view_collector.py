@@ -198,3 +198,46 @@ def test_the_cli_refuses_bad_live_options_before_it_subscribes(tmp_path, capsys,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and expect in err[0], err
     assert not out.exists()
+
+
+def test_a_board_view_is_the_median_of_each_point_seen_in_half_the_window():
+    """A board (board=True): frames of (M, 3) [u, v, point id]; tag 1 (ids 4..7) is hidden
+    in most frames of the second hold. Each view holds the points seen in at least half of
+    its still window's frames, with their ids, at their median pixels; a frame of one
+    tag's (4, 2) corners is not a board's and counts as nothing seen."""
+    from clhbvs_ros.core.view_collector import Taken, ViewCollector
+    poses = [pose(), pose(12, 0, 0), pose(12, 15, 0)]
+    segs = schedule(poses, hold_s=1.0, move_s=0.8)
+    hold2 = held(segs)[1]
+
+    def board_points(q, t):
+        tags = [0, 1, 2] if not (hold2[0] <= t < hold2[1] and int(t * 30) % 3) else [0, 2]
+        pts = [np.r_[corners_of(q)[c] + 300 * k, 4 * k + c] for k in tags for c in range(4)]
+        return np.array(pts)
+
+    col = ViewCollector(ee_pose, 10, board=True)
+    events, fi = [], 0
+    end = segs[-1][1]
+    frames = [k / 30.0 for k in range(int(end * 30) + 1)]
+    for i in range(int(round(end * 1000)) + 1):
+        t = i * 1e-3
+        q, dq = state_at(segs, t)
+        events += col.joint_state(t, q, dq)
+        while fi < len(frames) and frames[fi] <= t + 1e-12:
+            qf, _ = state_at(segs, frames[fi])
+            events += col.corners(frames[fi], board_points(qf, frames[fi]))
+            fi += 1
+    taken = [e for e in events if isinstance(e, Taken)]
+    assert len(taken) == 3, [col.status]
+    ids = [e.view.point_ids().tolist() for e in taken]
+    assert ids[0] == ids[2] == list(range(12))
+    assert ids[1] == [0, 1, 2, 3, 8, 9, 10, 11]               # tag 1 seen in 1 frame of 3
+    for e, q in zip(taken, poses):
+        want = np.array([corners_of(q)[c] + 300 * k for k in (0, 1, 2) for c in range(4)])
+        got = dict(zip(e.view.point_ids().tolist(), e.view.pixels))
+        for i, uv in got.items():
+            np.testing.assert_allclose(uv, want[i], atol=1e-6)
+    one_tag = ViewCollector(ee_pose, 10, board=True)     # (4, 2) frames: not a board's
+    still = schedule([poses[0]], hold_s=1.5)
+    assert not [e for e in run(one_tag, still) if isinstance(e, Taken)]
+    assert one_tag.status == "the arm is still but the board is not seen", one_tag.status

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .hand_eye import CalibrationError, View, check_views, rotation_angle_deg
+from .hand_eye import CalibrationError, View, check_views, rotation_angle_deg, still_points
 
 #: the arm is still below this joint speed (norm of the joint velocities) [rad/s]
 STILL_SPEED = 0.01
@@ -70,11 +70,13 @@ class ViewCollector:
 
     def __init__(self, ee_pose, n_views, still_speed=STILL_SPEED, still_s=STILL_S,
                  min_rotation_deg=MIN_ROTATION_DEG, max_gap_s=MAX_GAP_S,
-                 history_s=HISTORY_S):
+                 history_s=HISTORY_S, board=False):
         if n_views < 1 or not still_speed > 0 or not still_s > 0 or min_rotation_deg < 0:
             raise ValueError(f"n_views {n_views}, still_speed {still_speed}, still_s "
                              f"{still_s}, min_rotation_deg {min_rotation_deg}: out of range")
         self.ee_pose, self.n_views = ee_pose, int(n_views)
+        self.board = bool(board)         # a board's points come as (M, 3) [u, v, point id]
+        self.target = "board" if self.board else "tag"
         self.still_speed, self.still_s = float(still_speed), float(still_s)
         self.min_rotation_deg, self.max_gap_s = float(min_rotation_deg), float(max_gap_s)
         self.history_s = max(float(history_s), 2.0 * self.still_s)
@@ -119,10 +121,17 @@ class ViewCollector:
         return self._process()
 
     def corners(self, t, pixels):
-        """Add the corners of a frame ((4, 2) [px]; None: no tag) at its stamp; return events."""
+        """Add a frame's points at its stamp; return events.
+
+        ``pixels``: one tag's corners (4, 2) [px], or a board's seen points (M, 3) [u, v,
+        point id] (``board=True``), as feature_node publishes them; None or empty: nothing
+        found.
+        """
         if pixels is not None:
             pixels = np.asarray(pixels, dtype=float)
-            if pixels.shape != (4, 2) or not np.all(np.isfinite(pixels)):
+            shape_ok = pixels.ndim == 2 and pixels.shape[1] == 3 and len(pixels) > 0 \
+                if self.board else pixels.shape == (4, 2)
+            if not shape_ok or not np.all(np.isfinite(pixels)):
                 pixels = None
         self._pending.append((float(t), pixels))
         while len(self._pending) > MAX_PENDING:
@@ -193,20 +202,20 @@ class ViewCollector:
             self._set("judged", "this pose is judged: move the arm to the next pose")
             return None
         if pixels is None:
-            self._set("no_tag", "the arm is still but the tag is not seen")
+            self._set("no_tag", f"the arm is still but the {self.target} is not seen")
             return None
         window = [(p, qq) for tt, p, qq in self._frames
                   if tt > start and tt >= t - self.still_s]
         seen = [(p, qq) for p, qq in window if p is not None]
-        if 2 * len(seen) < len(window):
-            self._set("no_tag", f"the tag is seen in {len(seen)} of the still window's "
-                      f"{len(window)} frames")
+        pix, ids = still_points([p for p, _ in window])
+        if pix is None:
+            self._set("no_tag", f"the {self.target} is seen in {len(seen)} of the still "
+                      f"window's {len(window)} frames")
             return None
         self._judged = start
         q_view = np.median([qq for _, qq in seen], axis=0)
         b_R_e, b_t_e = self.ee_pose(q_view)
-        view = View(np.asarray(b_R_e), np.asarray(b_t_e),
-                    np.median([p for p, _ in seen], axis=0), q_view, t)
+        view = View(np.asarray(b_R_e), np.asarray(b_t_e), pix, q_view, t, ids)
         nearest, rot = None, None
         if self.views:
             angles = [rotation_angle_deg(v.b_R_e.T @ view.b_R_e) for v in self.views]
@@ -218,7 +227,7 @@ class ViewCollector:
                 return Skipped(t, nearest, rot)
         self.views.append(view)
         try:
-            check_views(self.views)
+            check_views(self.views, what=self.target)
             missing = None
         except CalibrationError as exc:
             missing = str(exc)
