@@ -13,7 +13,7 @@ from conftest import PAPER_SCENARIO, ROOT
 
 def test_perturbation_changes_the_belief_and_keeps_the_truth(paper):
     from clhbvs_ros.core.offline_sim import OfflineSimulation
-    from clhbvs_ros.sweep import perturb_calibration
+    from clhbvs_ros.study.worker import perturb_calibration
     assert perturb_calibration(paper, "none") is paper
     wrong = perturb_calibration(paper, "rotation_deg=2,translation_mm=20,K_pct=5")
     angle = np.degrees(np.arccos((np.trace(wrong.e_R_c.T @ paper.e_R_c) - 1.0) / 2.0))
@@ -33,7 +33,7 @@ def test_perturbation_changes_the_belief_and_keeps_the_truth(paper):
 
 def test_a_wrong_hand_eye_biases_the_learned_depth(paper):
     from clhbvs_ros.core.offline_sim import OfflineSimulation
-    from clhbvs_ros.sweep import perturb_calibration
+    from clhbvs_ros.study.worker import perturb_calibration
     errs = []
     for level in ("none", "rotation_deg=5"):
         res = OfflineSimulation(perturb_calibration(paper, level), "cl").run(6.0)
@@ -62,8 +62,10 @@ def test_the_sweep_refuses_bad_levels_in_one_line(tmp_path, level, message):
 
 def test_the_sweep_runs_the_axis_and_plots_it(tmp_path):
     """The study's runs (run_one, as on a worker) carry the level; sensitivity.png is drawn."""
-    from clhbvs_ros.sweep import draw_sample, expand, parse_study, run_one, Study, \
-        write_sensitivity_plot
+    from clhbvs_ros.study.plots import write_sensitivity_plot
+    from clhbvs_ros.study.sampling import draw_sample, expand
+    from clhbvs_ros.study.spec import parse_study, Study
+    from clhbvs_ros.study.worker import run_one
     study = parse_study({"study": {
         "samples": 1, "duration_s": 0.3, "scenario": PAPER_SCENARIO,
         "grid": {"controller": ["cl", "2.5d"],

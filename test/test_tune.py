@@ -48,9 +48,10 @@ def test_short_study_writes_outputs_and_resumes(tmp_path):
     assert first[0].user_attrs.get("baseline") and first[0].params["K_p_uv_scale"] == 1.0
 
     # an interrupted invocation: a trial asked (RUNNING) and never told
-    from clhbvs_ros import tune as tune_mod
-    study = tune_mod.open_study(out, 3, True, json.load(open(os.path.join(out, "tune.json"))))
-    lost = study.ask({k: tune_mod._distribution(tune_mod._optuna(), k) for k in tune_mod.SPACE})
+    from clhbvs_ros.tuning import search
+    from clhbvs_ros.tuning.objective import SPACE
+    study = search.open_study(out, 3, True, json.load(open(os.path.join(out, "tune.json"))))
+    lost = study.ask({k: search._distribution(search.quiet_optuna(), k) for k in SPACE})
     lost_params = dict(lost.params)
     assert trials(out)[-1].state.name == "RUNNING"
 
@@ -75,7 +76,8 @@ def test_short_study_writes_outputs_and_resumes(tmp_path):
 def test_constraints_reject_an_infeasible_trial():
     """A run over the torque-peak bound (or out of view, or failed) is infeasible; the same
     run within generous bounds is feasible."""
-    from clhbvs_ros.tune import BASELINE, best_feasible, Limits, run_spec, score
+    from clhbvs_ros.tuning.objective import BASELINE, Limits, run_spec, score
+    from clhbvs_ros.tuning.search import best_feasible
     task = {"key": "k", "scenario_text": open(PAPER_SCENARIO).read(),
             "scenario_dir": os.path.dirname(PAPER_SCENARIO), "params": BASELINE,
             "plant": "ideal", "perturbation": 0, "seed": 1, "duration": 0.4, "segment_s": None}

@@ -7,7 +7,8 @@ Usage (one command; re-run it on a quiet machine, the figures depend on the load
 The same ``--runs`` CL-HBVS runs (random starts of a study, ``--duration`` simulated seconds
 each) are timed three ways in one process tree:
 
-* the peer: a plain loop calling :func:`clhbvs_ros.sweep.run_one` in this process (no Dask);
+* the peer: a plain loop calling :func:`clhbvs_ros.study.worker.run_one` in this process
+  (no Dask);
 * a LocalCluster with 1 worker, then with 2 workers (each warmed up first: imports and model
   loading are not counted; cluster start-up is printed separately).
 
@@ -24,15 +25,16 @@ import time
 
 
 def _study(runs, duration):
-    from ..sweep import parse_study
+    from ..study.spec import parse_study
     return parse_study({"study": {"name": "bench", "samples": runs, "duration_s": duration,
                                   "seed": 3, "draw": {"joint_perturbation_rad": 0.05},
                                   "grid": {"controller": ["cl"]}}})
 
 
-def _submit_all(client, runner, study, specs):
+def _submit_all(client, study, specs):
     from distributed import wait
-    futs = [client.submit(runner, s, study.scenario_text, study.scenario_dir, study.duration,
+    from ..study.worker import run_one
+    futs = [client.submit(run_one, s, study.scenario_text, study.scenario_dir, study.duration,
                           study.fixed, pure=False) for s in specs]
     wait(futs)
     rows = [f.result() for f in futs]
@@ -48,15 +50,15 @@ def measure(runs=16, duration=5.0, repeat=1, workers=(1, 2), log=print):
     the 1-worker and the 2-worker cluster back to back, so a change of the machine's load
     hits all three alike. Each figure is the best of the rounds.
     """
-    import importlib
-    from ..sweep import expand, make_client
-    runner = importlib.import_module("clhbvs_ros.sweep").run_one
+    from ..study.runner import make_client
+    from ..study.sampling import expand
+    from ..study.worker import run_one
     study = _study(runs, duration)
     specs = expand(study)
     warm = [dict(s, run_id=f"warm{i}") for i, s in enumerate(specs[:2])]
     fig = {"runs": runs, "duration_s": duration, "repeat": repeat,
            "load_before": os.getloadavg()[0]}
-    runner(warm[0], study.scenario_text, study.scenario_dir, 0.05, study.fixed)   # warm-up
+    run_one(warm[0], study.scenario_text, study.scenario_dir, 0.05, study.fixed)   # warm-up
     clusters = {}
     try:
         for n in workers:
@@ -64,19 +66,19 @@ def measure(runs=16, duration=5.0, repeat=1, workers=(1, 2), log=print):
             clusters[n] = make_client(n)
             fig[f"workers_{n}"] = {"cluster_start_s": time.perf_counter() - t0, "wall_s": [],
                                    "busy_s": []}
-            _submit_all(clusters[n][0], runner, study, warm * n)           # warm-up
+            _submit_all(clusters[n][0], study, warm * n)           # warm-up
         loop = []
         for _ in range(repeat):
             t0 = time.perf_counter()
-            rows = [runner(s, study.scenario_text, study.scenario_dir, study.duration,
-                           study.fixed) for s in specs]
+            rows = [run_one(s, study.scenario_text, study.scenario_dir, study.duration,
+                            study.fixed) for s in specs]
             loop.append(time.perf_counter() - t0)
             bad = [r for r in rows if r["status"] != "ok"]
             if bad:
                 raise RuntimeError(f"bench runs failed: {bad[0]['error']}")
             for n in workers:
                 t0 = time.perf_counter()
-                rows = _submit_all(clusters[n][0], runner, study, specs)
+                rows = _submit_all(clusters[n][0], study, specs)
                 f = fig[f"workers_{n}"]
                 f["wall_s"].append(time.perf_counter() - t0)
                 f["busy_s"].append(sum(r["wall_s"] for r in rows))

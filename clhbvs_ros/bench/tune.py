@@ -37,7 +37,8 @@ def trials_per_minute(study):
 def measure(trials=6, plants=2, duration=3.0, repeat=1, workers=(1, 2), log=print):
     """Return {workers: trials/min, "ratio": ..., "load": (before, after)}."""
     from ..lib.paths import config_path
-    from ..tune import build_parser, parse_config, run_tuning
+    from ..tune import build_parser, parse_config
+    from ..tuning.search import run_tuning
     scenario = config_path("scenarios", "paper.yaml")
     fig = {"load_before": os.getloadavg()[0]}
     root = tempfile.mkdtemp(prefix="bench_tune_")
