@@ -108,6 +108,27 @@ def test_constraints_reject_an_infeasible_trial():
     assert best_feasible(Study()).number == 1      # the faster trial is infeasible
 
 
+def test_a_trial_stops_when_its_runs_so_far_cannot_win():
+    """The objective and constraints are worst cases over the plants, so a trial's finished
+    runs bound them from below: it stops once one run is infeasible or its worst time so far
+    is no better than the best feasible trial's; it goes on while it could still win."""
+    from clhbvs_ros.tuning.objective import Limits, stop_early
+    loose = Limits(view_margin_px=0, max_saturation=1.0, tau_peak=1.0, depth_goal_mm=1e6,
+                   pixel_goal_px=1e6)
+
+    def run(score_s, tau_peak=0.1):
+        seg = {"score_s": score_s, "min_view_margin_px": 50.0, "end_depth_err_mm": 0.1,
+               "end_pixel_err_px": 0.1}
+        return {"status": "ok", "segments": [seg], "joint_limit_dist_rad": 0.5,
+                "saturated_fraction": 0.0, "tau_peak_fraction": tau_peak}
+    assert stop_early([run(3.0)], loose, None) is None            # nothing to beat yet
+    assert stop_early([run(3.0)], loose, 4.0) is None             # could still win
+    assert stop_early([run(3.0), run(4.5)], loose, 4.0) == "dominated"
+    assert stop_early([run(4.0)], loose, 4.0) == "dominated"      # a tie cannot win either
+    assert stop_early([run(1.0, tau_peak=2.0)], loose, None) == "infeasible"
+    assert stop_early([{"status": "error"}], loose, 9.0) == "infeasible"
+
+
 def test_hand_eye_error_moves_the_camera_not_the_controller(paper):
     from clhbvs_ros.core.offline_sim import OfflineSimulation
     exact = OfflineSimulation(paper, "cl")

@@ -215,6 +215,22 @@ def score(runs, limits):
     return float(value), worst
 
 
+def stop_early(runs, limits, best_value):
+    """Return why a trial's other plants need not run ("infeasible", "dominated") or None.
+
+    The objective and every constraint of :func:`score` are worst cases over the plants, so
+    the runs so far bound them from below: one infeasible run makes the trial infeasible,
+    and a value already at least ``best_value`` (the best feasible trial's; None: none yet)
+    cannot win. The bound is exact: no trial that could become the best is stopped.
+    """
+    value, violations = score(runs, limits)
+    if any(v > 0 for v in violations.values()):
+        return "infeasible"
+    if best_value is not None and value >= best_value:
+        return "dominated"
+    return None
+
+
 def worst_segments(runs):
     """Per segment, the worst over the runs of each figure (for the report)."""
     ok = [r for r in runs if r["status"] == "ok"]

@@ -56,12 +56,16 @@ def write_report(path, cfg, sc, study, cache_runs, wall_s, command):
     best = best_feasible(study)
     lim = cfg["limits"]
     n_feasible = sum(all(c <= 0 for c in constraint_violations(t)) for t in done)
+    stopped = [t.user_attrs.get("stopped_early") for t in done]
+    skipped = sum(t.user_attrs.get("runs_skipped", 0) for t in done)
     lines = [f"# Gain tuning: scenario {sc.name}, {cfg['plant']} plant", "",
              f"`{command}`", "",
              f"{len(done)} trials ({n_feasible} feasible), {cfg['plants']} perturbed plants "
              f"each; wall time of this invocation {wall_s:.0f} s on {cfg['workers_label']} "
              f"worker(s), {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the "
-             f"end.", "",
+             f"end. Stopped early (their other plants not waited for, {skipped} runs): "
+             f"{stopped.count('infeasible')} trials infeasible, {stopped.count('dominated')} no "
+             f"better than the best feasible one.", "",
              "Perturbed plants: camera latency 30-120 ms (+-10 ms jitter), friction and rotor "
              f"inertia x0.7-1.3 of the {cfg['plant']} plant's, {PIXEL_NOISE_PX} px pixel noise, "
              f"hand-eye errors {HAND_EYE_ROT_DEG} deg / {HAND_EYE_TRANS_M * 1e3:g} mm; torque "

@@ -1,8 +1,11 @@
 """The Optuna search of a tuning study, its trials evaluated on the study runner's Dask client.
 
 :func:`run_tuning` asks Optuna (constrained TPE, journal storage in OUT/study.journal) for
-trials, runs each one's perturbed plants as Dask tasks, cancels the rest of a trial whose
-first finished run is infeasible, and tells the trial's score; every finished run is kept in
+trials, runs each one's perturbed plants as Dask tasks, cancels the rest of a trial as soon
+as its finished runs make it infeasible or no better than the best feasible trial
+(:func:`~clhbvs_ros.tuning.objective.stop_early`: an exact bound, the objective and the
+constraints being worst cases over the plants), and tells the trial's score (for a stopped
+trial, that of its finished runs: a lower bound); every finished run is kept in
 OUT/runs.jsonl, so ``--resume`` re-asks an interrupted trial and re-uses its runs.
 """
 
@@ -15,7 +18,7 @@ import time
 
 from ..study.results import read_complete_lines
 from ..study.runner import close_client, make_client
-from .objective import BASELINE, CONSTRAINTS, Limits, run_spec, score, SPACE
+from .objective import BASELINE, CONSTRAINTS, Limits, run_spec, score, SPACE, stop_early
 
 STUDY_NAME = "clhbvs_tune"
 
@@ -251,11 +254,15 @@ def run_tuning(cfg, quiet=False):
                     cache.add(run)
                 entry["runs"][p] = run
                 baseline = entry["trial"].user_attrs.get("baseline", False)
-                _, violations = score([run], limits)
-                infeasible = any(v > 0 for v in violations.values())
+                best = best_feasible(study)
+                bound = None if best is None else best.value
+                why = None if baseline else stop_early(list(entry["runs"].values()), limits,
+                                                       bound)
                 if not entry["futures"]:
                     finish(number)
-                elif infeasible and not baseline:         # no need for the other plants
+                elif why is not None:                     # no need for the other plants
+                    entry["trial"].set_user_attr("stopped_early", why)
+                    entry["trial"].set_user_attr("runs_skipped", len(entry["futures"]))
                     finish(number, early=True)
                 break           # the others of ``done`` may belong to a finished trial
             top_up()
