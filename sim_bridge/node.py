@@ -40,7 +40,9 @@ from clhbvs_ros.core.board import hidden_tags
 from clhbvs_ros.core.camera_model import blur_exposure_s
 from clhbvs_ros.lib.cdr import CdrError, clock, JointStateSerializer, parse_float64_multiarray
 from clhbvs_ros.lib.paths import config_path
-from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run
+from clhbvs_ros.nodes.params import ConfigError, declare
+from clhbvs_ros.nodes.qos import reliable
+from clhbvs_ros.nodes.run import run
 from clhbvs_ros.nodes.rclpy_private import SubscriptionWaiter
 
 COMMAND_TOPIC = "/effort_controller/commands"

@@ -125,7 +125,7 @@ class HomographyRig:
     def frame(self, stamp_ns, corners, timeout=10.0):
         """Publish corners (N, 2) stamped ``stamp_ns``; return the answer with that stamp."""
         from geometry_msgs.msg import Point32, PolygonStamped
-        from clhbvs_ros.nodes.common import ns_stamp
+        from clhbvs_ros.nodes.stamps import ns_stamp
         msg = PolygonStamped()
         msg.header.stamp = ns_stamp(stamp_ns)
         msg.polygon.points = [Point32(x=float(u), y=float(v)) for u, v in corners]

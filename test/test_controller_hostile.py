@@ -181,7 +181,7 @@ def test_vision_delay_with_a_frame_never_measured_does_not_stall(ros_node, tmp_p
         robot.camera_info()                            # announces the frame at t = 0.001
         ros_node.spin(lambda: False, 0.2)
         from sensor_msgs.msg import JointState
-        from clhbvs_ros.nodes.common import seconds_stamp
+        from clhbvs_ros.nodes.stamps import seconds_stamp
         start = len(robot.cmds)
         for k in range(600):                            # ~1 kHz, not waiting for answers
             m = JointState()
@@ -303,7 +303,7 @@ def test_messages_name_what_is_wrong(ros_node, tmp_path):
     CameraInfo yet"), holding against another reference said, 3- and 1-point
     measurements rejected with a line."""
     from sensor_msgs.msg import CameraInfo
-    from clhbvs_ros.nodes.common import seconds_stamp
+    from clhbvs_ros.nodes.stamps import seconds_stamp
     ctl = _controller(tmp_path)
     try:
         robot = FakeRobot(ros_node)

@@ -78,7 +78,7 @@ def test_closed_loop_first_segment_through_ros(ros_node, tmp_path):
 
 def _trajectory(ros_node, tmp_path, robot_comp, seconds):
     from sensor_msgs.msg import JointState
-    from clhbvs_ros.nodes.common import reliable
+    from clhbvs_ros.nodes.qos import reliable
     q = {}
     # a queue deeper than the whole run (2001 states): the test's executor, one message per
     # spin, falls behind a loaded machine's lockstep and must not lose states
@@ -135,7 +135,7 @@ class FakeRobot:
 
     def state(self, dq=0.01, names=NAMES, position=None, t=None):
         from sensor_msgs.msg import JointState
-        from clhbvs_ros.nodes.common import seconds_stamp
+        from clhbvs_ros.nodes.stamps import seconds_stamp
         self.t = self.t + 0.001 if t is None else t
         m = JointState()
         m.header.stamp = seconds_stamp(self.t)
@@ -149,7 +149,7 @@ class FakeRobot:
 
     def camera_info(self):
         from sensor_msgs.msg import CameraInfo
-        from clhbvs_ros.nodes.common import seconds_stamp
+        from clhbvs_ros.nodes.stamps import seconds_stamp
         info = CameraInfo()
         info.header.stamp = seconds_stamp(self.t)
         info.width, info.height = 640, 480
@@ -159,7 +159,7 @@ class FakeRobot:
     def measurement(self, du=0.0, alpha=1.0, name="pose1", dv=0.0, n_points=4, t=None,
                     wait=0.05):
         from geometry_msgs.msg import Point32, PolygonStamped, TransformStamped
-        from clhbvs_ros.nodes.common import seconds_stamp
+        from clhbvs_ros.nodes.stamps import seconds_stamp
         ref = yaml.safe_load(open(os.path.join(CONFIG, "reference_pose_1.yaml")))
         px = np.array(ref["/**"]["ros__parameters"]["reference"]["pixels"]).reshape(-1, 2)
         tf = TransformStamped()

@@ -10,7 +10,7 @@ def test_the_command_goes_out_before_the_scene_of_a_learned_image():
     from sensor_msgs.msg import JointState
     from ros_helpers import domain_id
     from clhbvs_ros.bench.ros import _config, _measurement_messages
-    from clhbvs_ros.nodes.common import seconds_stamp
+    from clhbvs_ros.nodes.stamps import seconds_stamp
     from clhbvs_ros.nodes.controller_node import ControllerNode
     from clhbvs_ros.vision.reference import load_reference
     # every topic under a namespace of its own: nothing reaches a live graph

@@ -2,7 +2,7 @@
 
 Parameters: the declarations are read from the code the executables run. Each executable of
 setup.py's console_scripts is an entry module; the modules it imports (transitively, within
-the package) are scanned (AST) for ``declare(node, TABLE)`` calls of nodes.common.declare -
+the package) are scanned (AST) for ``declare(node, TABLE)`` calls of nodes.params.declare -
 TABLE's keys, read from the imported module, are the declared names - and for direct
 ``declare_parameter("name", ...)`` calls. docs/nodes.md must have a ``## <executable>``
 section for every executable and, for a node, a ``### Parameters`` table whose first column
@@ -88,7 +88,7 @@ def _declarations_in(mod, tree):
         fname = func.id if isinstance(func, ast.Name) else \
             func.attr if isinstance(func, ast.Attribute) else None
         where = f"{rel}:{node.lineno}"
-        if fname == "declare" and len(node.args) >= 2 and mod != "clhbvs_ros.nodes.common":
+        if fname == "declare" and len(node.args) >= 2 and mod != "clhbvs_ros.nodes.params":
             table = node.args[1]
             label = ast.unparse(table)
             try:     # a module-level expression: PARAMETERS, {**A, **B}, dict(A, **B), ...
@@ -104,7 +104,7 @@ def _declarations_in(mod, tree):
             for name, entry in value.items():
                 names[name] = (entry[0], entry[1], f"{rel} {label}")
         elif fname in ("declare_parameter", "declare_parameters") and \
-                mod != "clhbvs_ros.nodes.common":
+                mod != "clhbvs_ros.nodes.params":
             arg = node.args[0] if node.args else None
             if fname == "declare_parameter" and isinstance(arg, ast.Constant) \
                     and isinstance(arg.value, str):
@@ -113,7 +113,7 @@ def _declarations_in(mod, tree):
                 names[arg.value] = (default, "", where)
             else:
                 problems.append(f"{where}: {fname}(...) whose name is not a string literal; "
-                                "declare through nodes.common.declare(node, PARAMETERS)")
+                                "declare through nodes.params.declare(node, PARAMETERS)")
     return names, problems
 
 

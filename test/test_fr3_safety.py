@@ -45,7 +45,7 @@ class _FakeFR3:
         from sensor_msgs.msg import CameraInfo
         from std_srvs.srv import Trigger
         from conftest import ROOT
-        from clhbvs_ros.nodes.common import seconds_stamp
+        from clhbvs_ros.nodes.stamps import seconds_stamp
         ref = yaml.safe_load(open(os.path.join(ROOT, "config", "fr3", "reference_pose_1.yaml")))
         px = np.array(ref["/**"]["ros__parameters"]["reference"]["pixels"]).reshape(-1, 2)
         info = CameraInfo()
@@ -74,7 +74,7 @@ class _FakeFR3:
         """Publish n joint states (fresh stamps; frozen: identical q, dq, effort)."""
         import time
         from sensor_msgs.msg import JointState
-        from clhbvs_ros.nodes.common import seconds_stamp
+        from clhbvs_ros.nodes.stamps import seconds_stamp
         for _ in range(n):
             self.t += 0.001
             m = JointState()

@@ -185,7 +185,7 @@ def _all_one_line_exit(procs, code):
             proc.stop()
 
 
-# -- unknown and wrong-typed parameters (nodes.common.declare) ------------------------------
+# -- unknown and wrong-typed parameters (nodes.params.declare) ------------------------------
 UNKNOWN = [
     # (executable, arguments, what the line must say)
     ("controller_node", ("-p", "kapa:=0.0"), "kapa = 0.0: controller_node has no such "
@@ -293,7 +293,8 @@ def test_reference_names_that_are_numbers_or_hold_a_dot(tmp_path):
     assert np.allclose(sc.references["pose.2"], r["pose2"])
     s["references"]["pose.2"] = r["pose2"][:6]
     path.write_text(yaml.safe_dump(data))
-    with pytest.raises(ScenarioError, match=r"field 'references\.'pose\.2'' must be 7 numbers"):
+    with pytest.raises(ScenarioError, match=r"field 'references\.'pose\.2'' = \[.*\]: "
+                       r"expected 7 numbers"):
         load_scenario(str(path))
 
 

@@ -15,7 +15,7 @@ from conftest import ROOT
 CONFIG = os.path.join(ROOT, "config")
 
 
-# -- integers for float parameters (every node declares through nodes.common.declare) -----
+# -- integers for float parameters (every node declares through nodes.params.declare) -----
 INT_FOR_FLOAT = [
     # (override as ROS parses it from -p, default, expected value)
     ("stop_at_sim_time_s", 100, -1.0, 100.0),
@@ -30,7 +30,7 @@ def test_integer_values_are_accepted_for_float_parameters():
     import rclpy
     from rclpy.node import Node
     from rclpy.parameter import Parameter
-    from clhbvs_ros.nodes.common import ConfigError, declare
+    from clhbvs_ros.nodes.params import ConfigError, declare
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "142")))
     try:
@@ -70,7 +70,7 @@ def tag_image():
 
 def _image(arr, stamp_ns):
     from sensor_msgs.msg import Image
-    from clhbvs_ros.nodes.common import ns_stamp
+    from clhbvs_ros.nodes.stamps import ns_stamp
     msg = Image()
     msg.header.stamp = ns_stamp(stamp_ns)
     msg.height, msg.width = arr.shape[0], arr.shape[1]
@@ -82,7 +82,7 @@ def _image(arr, stamp_ns):
 
 def _info(stamp_ns, K, D=(0.0,) * 5):
     from sensor_msgs.msg import CameraInfo
-    from clhbvs_ros.nodes.common import ns_stamp
+    from clhbvs_ros.nodes.stamps import ns_stamp
     info = CameraInfo()
     info.header.stamp = ns_stamp(stamp_ns)
     info.width, info.height = 640, 480
@@ -197,7 +197,7 @@ def test_homography_node_names_an_invalid_camera_info(ros_node, tmp_path):
     CameraInfo yet'; a good CameraInfo then gives measurements again."""
     from geometry_msgs.msg import Point32, PolygonStamped
     from sensor_msgs.msg import CameraInfo
-    from clhbvs_ros.nodes.common import ns_stamp
+    from clhbvs_ros.nodes.stamps import ns_stamp
     from ros_helpers import Proc
     good = _ref_file(tmp_path, "good.yaml", "pose1", _SQUARE)
     node = Proc("homography_node", "-p", f"reference_files:=[{good}]",
@@ -588,7 +588,7 @@ def test_teach_reference_rejects_outliers_and_never_writes_a_bad_file(ros_node, 
     import time
     from geometry_msgs.msg import Point32, PolygonStamped
     from sensor_msgs.msg import CameraInfo
-    from clhbvs_ros.nodes.common import ns_stamp
+    from clhbvs_ros.nodes.stamps import ns_stamp
     from clhbvs_ros.vision.reference import load_reference
     from ros_helpers import Proc
     good = load_reference(os.path.join(CONFIG, "reference_pose_1.yaml")).pixels

@@ -28,7 +28,7 @@ def test_recorder_keeps_every_message_published_before_it_stops(ros_node, tmp_pa
     from rclpy.serialization import deserialize_message
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
-    from clhbvs_ros.nodes.common import seconds_stamp
+    from clhbvs_ros.nodes.stamps import seconds_stamp
     pub = ros_node.create_publisher(JointState, "/rec_test/joints", 100)
     clock = ros_node.create_publisher(Clock, "/clock", 10)
     bag = tmp_path / "bag"
@@ -76,7 +76,7 @@ def test_recorder_writes_every_message_as_received_and_cuts_only_stray_bytes(
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray, String
-    from clhbvs_ros.nodes.common import seconds_stamp
+    from clhbvs_ros.nodes.stamps import seconds_stamp
     types = {"/rb/js": JointState, "/rb/raw": JointState, "/rb/cmd": Float64MultiArray,
              "/rb/text": String, "/clock": Clock}
     pubs = {t: ros_node.create_publisher(c, t, 1000) for t, c in types.items()}

@@ -123,7 +123,7 @@ def test_homography_node_ambiguous_first_frame_without_normal(ros_node, tmp_path
     from std_msgs.msg import String
     from clhbvs_ros.core import homography as hg
     from clhbvs_ros.core.runtime import rotation_from_quaternion
-    from clhbvs_ros.nodes.common import ns_stamp
+    from clhbvs_ros.nodes.stamps import ns_stamp
     sc, robot, mount = _scene()
     files = [_reference_file(tmp_path / f"ref_{n}.yaml", n, sc, robot, mount,
                              sc.references[n]) for n in ("pose1", "pose2")]

@@ -12,7 +12,8 @@ from test_reference_normal import K, random_view
 def _publish_until_exit(ros_node, proc, px, timeout=30.0):
     from geometry_msgs.msg import Point32, PolygonStamped
     from sensor_msgs.msg import CameraInfo
-    from clhbvs_ros.nodes.common import reliable, seconds_stamp
+    from clhbvs_ros.nodes.qos import reliable
+    from clhbvs_ros.nodes.stamps import seconds_stamp
     pub = ros_node.create_publisher(PolygonStamped, "/features/corners", reliable(10))
     info_pub = ros_node.create_publisher(CameraInfo, "/camera/color/camera_info", reliable(5))
     info = CameraInfo(width=640, height=480)

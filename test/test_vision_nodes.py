@@ -96,7 +96,7 @@ def test_vision_pipeline_matches_ground_truth_over_a_trajectory(ros_node, tmp_pa
 
 def _image(arr, stamp_ns, encoding=None):
     from sensor_msgs.msg import Image
-    from clhbvs_ros.nodes.common import ns_stamp
+    from clhbvs_ros.nodes.stamps import ns_stamp
     msg = Image()
     msg.header.stamp = ns_stamp(stamp_ns)
     msg.header.frame_id = "camera_color_optical_frame"
@@ -109,7 +109,7 @@ def _image(arr, stamp_ns, encoding=None):
 
 def _info(stamp_ns, K):
     from sensor_msgs.msg import CameraInfo
-    from clhbvs_ros.nodes.common import ns_stamp
+    from clhbvs_ros.nodes.stamps import ns_stamp
     info = CameraInfo()
     info.header.stamp = ns_stamp(stamp_ns)
     info.width, info.height = 640, 480
@@ -211,7 +211,7 @@ def test_homography_node_degenerate_frames_and_switch(ros_node, tmp_path):
     from geometry_msgs.msg import Point32, PolygonStamped, TransformStamped
     from sensor_msgs.msg import CameraInfo
     from std_msgs.msg import String
-    from clhbvs_ros.nodes.common import ns_stamp
+    from clhbvs_ros.nodes.stamps import ns_stamp
     from clhbvs_ros.vision.reference import load_reference
     ref1 = load_reference(os.path.join(CONFIG, "reference_pose_1.yaml"))
     node = Proc("homography_node", "--params-file", os.path.join(CONFIG, "homography_node.yaml"),

@@ -82,7 +82,7 @@ def round_trip(cmd, seconds, measure_ticks=False):
     from rclpy.node import Node
     from sensor_msgs.msg import CameraInfo, JointState
     from std_msgs.msg import Float64MultiArray
-    from clhbvs_ros.nodes.common import seconds_stamp
+    from clhbvs_ros.nodes.stamps import seconds_stamp
     from clhbvs_ros.vision.reference import load_reference
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     rclpy.init()
@@ -163,7 +163,7 @@ def node_tick(n=5000):
     """
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
-    from clhbvs_ros.nodes.common import seconds_stamp
+    from clhbvs_ros.nodes.stamps import seconds_stamp
     from clhbvs_ros.nodes.controller_node import ControllerNode
     from clhbvs_ros.vision.reference import load_reference
     node = ControllerNode()

@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from . import validate
 from .geometry import _SMALL_ANGLE, depth, l_omega_coefficient, learning_regressor, \
     rotation_error
 from .learning_law import LearningLaw
@@ -81,16 +82,13 @@ class Gains:
     tau_d: float = 5.0
 
     def __post_init__(self):
-        """Convert to float arrays and check signs."""
-        for name in ("K_d", "K_p", "K_omega", "Gamma"):
-            v = np.asarray(getattr(self, name), dtype=float).ravel()
-            if not np.all(np.isfinite(v)) or np.any(v <= 0.0):
-                raise ValueError(f"gain {name} must be finite and > 0, got {v.tolist()}")
+        """Convert to float arrays and check sizes and signs (core.validate.vector)."""
+        for name, n in (("K_d", None), ("K_p", 3), ("K_omega", 3), ("Gamma", 3)):
+            try:
+                v = validate.vector(getattr(self, name), name, n, lo=0.0, open_lo=True)
+            except ValueError as exc:
+                raise ValueError(f"gain {exc}") from None
             setattr(self, name, v)
-        for name in ("K_p", "K_omega", "Gamma"):
-            if getattr(self, name).size != 3:
-                raise ValueError(f"gain {name} must have 3 values, got "
-                                 f"{getattr(self, name).size}")
         if not (math.isfinite(self.kappa) and self.kappa >= 0.0):
             raise ValueError(f"gain kappa must be >= 0, got {self.kappa}")
         for name in ("rho", "T_e", "tau_d"):

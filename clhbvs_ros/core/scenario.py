@@ -6,10 +6,12 @@ See config/scenarios/paper.yaml for the format.
 
 from dataclasses import dataclass
 import itertools
+import math
 import os
 
 import numpy as np
 
+from . import validate
 from .board import BoardError, parse_board, parse_occlusions, parse_translation_feature
 from .camera_model import CameraModelError, parse_cameras
 from .cl_hbvs import Gains
@@ -122,20 +124,13 @@ def _label(path):
 
 
 def _vector(d, path, n=None, positive=False):
+    """Return the field at ``path`` as a vector (core.validate.vector), or ScenarioError."""
     raw = _get(d, path)
-    path = _label(path)
     try:
-        v = np.asarray(raw, dtype=float)
-    except (TypeError, ValueError):
-        raise ScenarioError(f"field '{path}' must be numbers, got {raw!r}") from None
-    if v.ndim != 1 or (n is not None and v.size != n):
-        want = f"{n} numbers" if n is not None else "a list of numbers"
-        raise ScenarioError(f"field '{path}' must be {want}, got {raw!r}")
-    if not np.all(np.isfinite(v)):
-        raise ScenarioError(f"field '{path}' must be finite, got {raw!r}")
-    if positive and np.any(v <= 0.0):
-        raise ScenarioError(f"field '{path}' must be > 0, got {raw!r}")
-    return v
+        return validate.vector(raw, f"'{_label(path)}'", n,
+                               lo=0.0 if positive else -math.inf, open_lo=positive)
+    except ValueError as exc:
+        raise ScenarioError(f"field {exc}") from None
 
 
 def _scalar(d, path, positive=False, nonnegative=False):
@@ -162,15 +157,13 @@ def _matrix(d, path, shape):
     return m
 
 
-def _rotation(d, path, tol=1e-4):
+def _rotation(d, path):
+    """Return the 3x3 field at ``path`` as a rotation (core.validate.rotation), or refuse."""
     R = _matrix(d, path, (3, 3))
-    err = float(np.abs(R @ R.T - np.eye(3)).max())
-    if err > tol or np.linalg.det(R) <= 0.0:
-        raise ScenarioError(f"field '{path}' is not a rotation matrix "
-                            f"(|R R^T - I| = {err:.3g}, det = {np.linalg.det(R):.4g}): "
-                            f"{R.tolist()}")
-    U, _, Vt = np.linalg.svd(R)            # re-orthonormalise the printed digits
-    return U @ Vt
+    try:
+        return validate.rotation(R, f"'{path}'")
+    except ValueError as exc:
+        raise ScenarioError(f"field {exc}") from None
 
 
 def parse_scenario(data, base_dir="."):

@@ -22,8 +22,12 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
 from clhbvs_ros.lib.cdr import CdrError
-from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run, stamp_ns, Throttle, \
-    TypeWatch
+from clhbvs_ros.nodes.params import ConfigError, declare
+from clhbvs_ros.nodes.qos import reliable
+from clhbvs_ros.nodes.run import run
+from clhbvs_ros.nodes.stamps import stamp_ns
+from clhbvs_ros.nodes.throttle import Throttle
+from clhbvs_ros.nodes.type_watch import TypeWatch
 from clhbvs_ros.lib.cdr import parse_image
 from clhbvs_ros.vision.tag_features import (check_intrinsics, FeatureError, image_to_gray,
                                             TagFeatureExtractor)
@@ -65,7 +69,7 @@ PARAMETERS = {
 class FeatureNode(Node):
     """Thin wrapper of :class:`~clhbvs_ros.vision.tag_features.TagFeatureExtractor`."""
 
-    #: rclpy's EventsExecutor, its C++ loop dispatching (nodes.common._spin): the
+    #: rclpy's EventsExecutor, its C++ loop dispatching (nodes.run._spin): the
     #: SingleThreadedExecutor rebuilt its wait set in Python for every message, about half
     #: of this node's CPU at 30 frames/s (py-spy, bench.cpu)
     executor_kind = "events"

@@ -31,7 +31,9 @@ from std_msgs.msg import Float64MultiArray, String
 from sensor_msgs.msg import JointState
 
 from clhbvs_ros.lib.cdr import CdrError, parse_float64_multiarray, parse_stamp
-from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run
+from clhbvs_ros.nodes.params import ConfigError, declare
+from clhbvs_ros.nodes.qos import reliable
+from clhbvs_ros.nodes.run import run
 from clhbvs_ros.nodes.effort_switch import EffortSwitch
 
 PARAMETERS = {

@@ -51,8 +51,12 @@ from std_msgs.msg import String
 from clhbvs_ros.core import homography as hg
 from clhbvs_ros.core.board import BoardTracker, TooFewPoints
 from clhbvs_ros.core.geometry import rotation_error
-from clhbvs_ros.nodes.common import (ConfigError, declare, reliable, ROBOT_PARAMETERS, run,
-                                     Throttle, TypeWatch)
+from clhbvs_ros.nodes.arm_parameters import ROBOT_PARAMETERS
+from clhbvs_ros.nodes.params import ConfigError, declare
+from clhbvs_ros.nodes.qos import reliable
+from clhbvs_ros.nodes.run import run
+from clhbvs_ros.nodes.throttle import Throttle
+from clhbvs_ros.nodes.type_watch import TypeWatch
 from clhbvs_ros.nodes.rclpy_private import take_raw, unspun_node
 from clhbvs_ros.lib.paths import resolve_config
 from clhbvs_ros.vision.reference import check_reference, load_reference, ReferenceError
@@ -92,7 +96,7 @@ PARAMETERS = {
 class HomographyNode(Node):
     """Thin wrapper of :class:`~clhbvs_ros.core.homography.HomographyTracker`."""
 
-    #: rclpy's EventsExecutor, its C++ loop dispatching (nodes.common._spin): the
+    #: rclpy's EventsExecutor, its C++ loop dispatching (nodes.run._spin): the
     #: SingleThreadedExecutor rebuilt its wait set in Python for every message, about half
     #: of this node's CPU at 30 frames/s (py-spy, bench.cpu)
     executor_kind = "events"
@@ -170,7 +174,7 @@ class HomographyNode(Node):
                 f"their ambiguous frames give no measurement until one is unambiguous")
             return None
         from clhbvs_ros.core.robot_model import CameraMount
-        from clhbvs_ros.nodes.common import hand_eye_rotation, robot_model
+        from clhbvs_ros.nodes.arm_parameters import hand_eye_rotation, robot_model
         from clhbvs_ros.vision.rotation_prior import RotationPrior
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         robot = robot_model(p)

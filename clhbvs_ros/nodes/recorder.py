@@ -32,7 +32,9 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from clhbvs_ros.lib.cdr import canonical_length
-from clhbvs_ros.nodes.common import ConfigError, declare, reliable, request_stop
+from clhbvs_ros.nodes.params import ConfigError, declare
+from clhbvs_ros.nodes.qos import reliable
+from clhbvs_ros.nodes.run import request_stop
 from clhbvs_ros.nodes.rclpy_private import take_all_raw, unspun_node
 
 PARAMETERS = {
@@ -78,7 +80,7 @@ class Recorder(Node):
 
     #: the executor runs the timers only (the messages are taken by write_batch)
     executor_kind = "events"
-    spin_in_cpp = True                  # nodes.common._spin
+    spin_in_cpp = True                  # nodes.run._spin
 
     def __init__(self):
         super().__init__("recorder")
@@ -493,7 +495,7 @@ def _write_mcap(storage, writer_counts, items):
 
 def main(args=None):
     """Entry point (``ros2 run clhbvs_ros recorder --ros-args -p output:=DIR -p topics:=[..]``)."""
-    from clhbvs_ros.nodes.common import run
+    from clhbvs_ros.nodes.run import run
     run("recorder", Recorder, PARAMETERS, args)
     sys.exit(0)
 

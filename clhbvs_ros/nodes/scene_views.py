@@ -170,7 +170,7 @@ class ScenePublisher:
         self.warn = warn
         self.base = p["base_frame"]
         if not p["markers_rate_hz"] > 0 or not p["marker_pixel_noise_px"] > 0:
-            from clhbvs_ros.nodes.common import ConfigError
+            from clhbvs_ros.nodes.params import ConfigError
             raise ConfigError(f"parameters markers_rate_hz = {p['markers_rate_hz']} and "
                               f"marker_pixel_noise_px = {p['marker_pixel_noise_px']} must "
                               f"be > 0")

@@ -23,8 +23,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, JointState
 
 from clhbvs_ros.lib.paths import check_writable
-from clhbvs_ros.nodes.common import (ConfigError, declare, reliable, request_stop, run,
-                                     stamp_ns, TypeWatch)
+from clhbvs_ros.nodes.params import ConfigError, declare
+from clhbvs_ros.nodes.qos import reliable
+from clhbvs_ros.nodes.run import request_stop, run
+from clhbvs_ros.nodes.stamps import stamp_ns
+from clhbvs_ros.nodes.type_watch import TypeWatch
 from clhbvs_ros.vision.reference import check_reference, ReferenceError, ReferencePose, \
     tag_normal
 
