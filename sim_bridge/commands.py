@@ -15,7 +15,7 @@ from rclpy.qos import ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
 
 from clhbvs_ros.lib.cdr import CdrError, parse_float64_multiarray
-from clhbvs_ros.nodes.common import reliable
+from clhbvs_ros.nodes.qos import reliable
 from clhbvs_ros.nodes.rclpy_private import SubscriptionWaiter
 
 from .profiles import COMMAND_TYPE

@@ -38,7 +38,10 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
 from clhbvs_ros.core.camera_model import blur_exposure_s
-from clhbvs_ros.nodes.common import ConfigError, declare, reliable, run, seconds_stamp
+from clhbvs_ros.nodes.params import ConfigError, declare
+from clhbvs_ros.nodes.qos import reliable
+from clhbvs_ros.nodes.run import run
+from clhbvs_ros.nodes.stamps import seconds_stamp
 
 from .applied_log import AppliedLog
 from .commands import CommandIntake
@@ -431,7 +434,7 @@ class SimBridge(Node):
                 self.applied_log.write()
 
     def _running(self):
-        """Return False once SIGINT/SIGTERM came (nodes.common.run sets stop_requested)."""
+        """Return False once SIGINT/SIGTERM came (nodes.run.run sets stop_requested)."""
         return rclpy.ok() and not self.renderer.stopping and \
             not getattr(self, "stop_requested", False)
 

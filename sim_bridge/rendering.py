@@ -19,7 +19,7 @@ import rclpy
 from sensor_msgs.msg import CameraInfo
 
 from clhbvs_ros.core.board import hidden_tags
-from clhbvs_ros.nodes.common import seconds_stamp
+from clhbvs_ros.nodes.stamps import seconds_stamp
 
 
 class FrameFaults(NamedTuple):

@@ -170,7 +170,8 @@ def _fake_stream(paper, n):
 def _publish(ros_node, js, frames, prefix="panda_"):
     from geometry_msgs.msg import Point32, PolygonStamped
     from sensor_msgs.msg import JointState
-    from clhbvs_ros.nodes.common import reliable, seconds_stamp
+    from clhbvs_ros.nodes.qos import reliable
+    from clhbvs_ros.nodes.stamps import seconds_stamp
     pub_js = ros_node.create_publisher(JointState, "/joint_states", reliable(2000))
     pub_f = ros_node.create_publisher(PolygonStamped, "/features/corners", reliable(500))
     assert ros_node.spin(lambda: pub_js.get_subscription_count() > 0
