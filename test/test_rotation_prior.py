@@ -122,7 +122,7 @@ def test_homography_node_ambiguous_first_frame_without_normal(ros_node, tmp_path
     from sensor_msgs.msg import CameraInfo, JointState
     from std_msgs.msg import String
     from clhbvs_ros.core import homography as hg
-    from clhbvs_ros.core.runtime import rotation_from_quaternion
+    from clhbvs_ros.core.geometry import rotation_from_quaternion
     from clhbvs_ros.nodes.common import ns_stamp
     sc, robot, mount = _scene()
     files = [_reference_file(tmp_path / f"ref_{n}.yaml", n, sc, robot, mount,
@@ -250,7 +250,7 @@ def test_rendered_pipeline_with_a_reference_without_normal(ros_node, tmp_path):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
     from clhbvs_ros.core import homography as hg
-    from clhbvs_ros.core.runtime import rotation_from_quaternion
+    from clhbvs_ros.core.geometry import rotation_from_quaternion
     from clhbvs_ros.lib.paths import config_path
     from clhbvs_ros.vision.reference import load_reference
     sc, robot, mount = _scene()

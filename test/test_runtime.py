@@ -10,10 +10,11 @@ import math
 import numpy as np
 import pytest
 
-from clhbvs_ros.core.cl_hbvs import CLHBVSController, Gains
+from clhbvs_ros.core.cl_hbvs import CLHBVSController, CLHBVSLaw, Gains
 from clhbvs_ros.core.limits import TAU_MAX, TorqueLimiter
 from clhbvs_ros.core.robot_model import CameraMount, RobotModel
-from clhbvs_ros.core.runtime import CLHBVSLaw, ControllerRuntime, RuntimeConfig
+from clhbvs_ros.core.runtime import ControllerRuntime
+from clhbvs_ros.core.runtime_config import RuntimeConfig
 
 Q0 = np.array([0.349, -0.785, 0.0, -2.356, -0.349, 1.920, 1.047])
 K = [612.0, 0.0, 322.0, 0.0, 612.0, 234.0, 0.0, 0.0, 1.0]
@@ -212,7 +213,7 @@ def test_measurements_applied_in_capture_order():
         tick(rt, 0.001 * k)
         applied.append(rt.measurement_t)
     assert applied[:3] == [None, 0.001, 0.002] or applied[1:3] == [0.001, 0.002], applied
-    assert rt.last_learn_t == 0.002
+    assert rt.learning.last_t == 0.002
     limits_hold(rt)
 
 

@@ -9,6 +9,8 @@ state, the robot kinematics at that state and the latest visual measurement:
 * ``alpha``: depth ratio ``z_r / z`` of Q.
 
 ``kappa = 0`` gives the Ad-HBVS baseline of the paper (no prediction-error term).
+:class:`CLHBVSLaw` is the controller as the control law of
+:class:`~clhbvs_ros.core.runtime.ControllerRuntime`.
 """
 
 from dataclasses import dataclass, field
@@ -320,3 +322,64 @@ class CLHBVSController:
     rotation_sign = 1.0
     adaptation_sign = 1.0
     prediction_sign = 1.0
+
+
+class CLHBVSLaw:
+    """The CL-HBVS law (25, 30) as the runtime's control law (Ad-HBVS with kappa = 0)."""
+
+    def __init__(self, controller, references, feature_index):
+        self.controller = controller
+        self.references = references          # name -> (N, 2) pixels
+        self.fi = int(feature_index)
+        self.learns = True
+
+    def set_intrinsics(self, K):
+        """Set the camera intrinsics (from a valid CameraInfo)."""
+        self.controller.set_intrinsics(K)
+
+    def select_reference(self, name):
+        """Servo to the reference called ``name``."""
+        self.controller.set_reference(self.references[name][self.fi])
+
+    def set_measurement(self, meas):
+        """Use :class:`~.measurement_gate.Measurement` ``meas`` from this tick on."""
+        self.controller.set_measurement(meas.p, meas.R, meas.alpha)
+
+    def set_measurement_values(self, p, R, alpha):
+        """Use (p, R_tilde, alpha), e.g. a measurement propagated to now."""
+        self.controller.set_measurement(p, R, alpha)
+
+    def learn(self, t, meas, kin_img, weight):
+        """Add the learning sample of ``meas`` with the kinematics at its capture time."""
+        self.controller.add_learning_sample(t, meas.p, kin_img, weight)
+
+    def step(self, t, q, dq, kin, dt):
+        """Torque (25) and one step of (30)."""
+        return self.controller.step(t, dq, kin, dt)
+
+    def set_gain_scale(self, s):
+        """Scale K_p and K_omega by s in [0, 1] (switch ramp)."""
+        self.controller.gain_scale = s
+
+    @property
+    def memory(self):
+        """The composite learning memory."""
+        return self.controller.memory
+
+    @property
+    def x_hat(self):
+        """The estimate b_x_hat [m]."""
+        return self.controller.x_hat
+
+    @x_hat.setter
+    def x_hat(self, value):
+        self.controller.x_hat = value
+
+    @property
+    def x_correction(self):
+        """The correction delta that (25) adds to x_hat ("ie_hold", learning_law.py)."""
+        return self.controller.x_correction
+
+    @x_correction.setter
+    def x_correction(self, value):
+        self.controller.x_correction = value

@@ -163,3 +163,15 @@ def is_rotation(R, tol=1e-6):
     return (R.shape == (3, 3) and np.all(np.isfinite(R))
             and np.allclose(R @ R.T, np.eye(3), atol=tol)
             and abs(np.linalg.det(R) - 1.0) < tol)
+
+
+def rotation_from_quaternion(quat, tol=1e-3):
+    """(3, 3) rotation of the quaternion (w, x, y, z); None unless finite and |q| = 1 +- tol."""
+    w, x, y, z = (float(v) for v in quat)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not (math.isfinite(n) and abs(n - 1.0) <= tol):
+        return None
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])

@@ -19,7 +19,7 @@ from . import homography
 from .board import BoardTracker, hidden_tags
 from .baselines import BASELINES
 from .camera_model import blur_exposure_s
-from .cl_hbvs import CLHBVSController, Gains
+from .cl_hbvs import CLHBVSController, CLHBVSLaw, Gains
 from .cramer_rao import CramerRaoBound
 from .geometry import project, rotation_error, rotation_from_axis_angle
 from .health import scale_error
@@ -28,7 +28,8 @@ from .limits import TorqueLimiter
 from .plant import GazFriction, IDEAL
 from .reconstruction import reconstruct, ReconstructionError
 from .robot_model import CameraMount, RobotModel
-from .runtime import CLHBVSLaw, ControllerRuntime, RuntimeConfig
+from .runtime import ControllerRuntime
+from .runtime_config import RuntimeConfig
 
 SAMPLE_TIMES = (24.0, 49.0, 74.0, 99.0)
 LABELS = {"cl": "CL-HBVS", "ad": "Ad-HBVS", "2.5d": "2.5-D VS", "ibvs": "IBVS"}

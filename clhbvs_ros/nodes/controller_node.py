@@ -35,14 +35,16 @@ from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
+from clhbvs_ros.core.arming import STOPPED
 from clhbvs_ros.core.cl_hbvs import CLHBVSController, Gains
+from clhbvs_ros.core.geometry import rotation_from_quaternion
 from clhbvs_ros.core.learning_law import LearningLaw
 from clhbvs_ros.core.limits import DTAU_MAX, TAU_MAX, TorqueLimiter
 from clhbvs_ros.core.plant import GazFriction
 from clhbvs_ros.core.robot_model import CameraMount
 from clhbvs_ros.core.robot_watchdog import RobotWatchdog
-from clhbvs_ros.core.runtime import (ControllerRuntime, rotation_from_quaternion,
-                                     RuntimeConfig, STOPPED, WORKSPACE_BOX)
+from clhbvs_ros.core.runtime import ControllerRuntime
+from clhbvs_ros.core.runtime_config import RuntimeConfig, WORKSPACE_BOX
 from clhbvs_ros.lib.cdr import (CdrError, float64_multiarray, JointSelector, JointStateReader,
                                 JointStateSerializer, Vector3Serializer)
 from clhbvs_ros.nodes import scene_views
@@ -52,7 +54,7 @@ from clhbvs_ros.nodes.common import (ConfigError, declare, hand_eye_rotation, re
 from clhbvs_ros.lib.paths import check_writable, resolve_config
 from clhbvs_ros.vision.reference import load_reference, ReferenceError
 
-#: the runtime's defaults (core.runtime.RuntimeConfig): one definition
+#: the runtime's defaults (core.runtime_config.RuntimeConfig): one definition
 _RUNTIME = {f.name: f.default for f in dataclasses.fields(RuntimeConfig)}
 _GAINS = Gains()                # the paper's gains (Section IV), core.cl_hbvs.Gains
 PARAMETERS = {

@@ -20,7 +20,7 @@ from geometry_msgs.msg import Point, Point32, PolygonStamped, Vector3Stamped
 from std_msgs.msg import ColorRGBA, Float64
 from visualization_msgs.msg import Marker, MarkerArray
 
-from clhbvs_ros.core.runtime import CLHBVSLaw
+from clhbvs_ros.core.cl_hbvs import CLHBVSLaw
 
 ESTIMATED = (0.1, 0.8, 0.1, 1.0)
 TRUE = (0.9, 0.1, 0.1, 0.8)
