@@ -1,4 +1,7 @@
-"""Arming, ramps and the rate limit per unit of robot time (core/runtime.py, core/limits.py).
+"""Arming, ramps and the rate limit per unit of robot time.
+
+The runtime (core/runtime.py) with its parts core/arming.py and core/torque_output.py, and
+core/limits.py.
 
 Every test asserts the torque limits and the rate limit over every command it produced.
 """

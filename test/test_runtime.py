@@ -1,5 +1,8 @@
 """The ROS-free controller runtime (core/runtime.py): timing, gates, holds, limits.
 
+With its parts: core/runtime_config.py, core/measurement_gate.py, core/time_base.py,
+core/arming.py, core/torque_output.py, core/learning_feed.py.
+
 The runtime is controller_node's logic (the node only converts messages) and the offline
 simulator's, so these tests hold for both. Every test asserts the torque limits and the
 1 N m step per command over every command it produced.
