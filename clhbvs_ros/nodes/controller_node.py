@@ -35,7 +35,8 @@ from std_srvs.srv import Trigger
 
 from clhbvs_ros.core import persistence
 from clhbvs_ros.core.robot_watchdog import RobotWatchdog
-from clhbvs_ros.core.runtime import rotation_from_quaternion, STOPPED
+from clhbvs_ros.core.arming import STOPPED
+from clhbvs_ros.core.geometry import rotation_from_quaternion
 from clhbvs_ros.lib.cdr import (CdrError, float64_multiarray, JointSelector, JointStateReader,
                                 JointStateSerializer, Vector3Serializer)
 from clhbvs_ros.nodes import controller_params, scene_views

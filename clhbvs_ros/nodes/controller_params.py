@@ -17,14 +17,15 @@ from clhbvs_ros.core.learning_law import LearningLaw
 from clhbvs_ros.core.limits import DTAU_MAX, TAU_MAX, TorqueLimiter
 from clhbvs_ros.core.plant import GazFriction
 from clhbvs_ros.core.robot_model import CameraMount
-from clhbvs_ros.core.runtime import ControllerRuntime, RuntimeConfig, WORKSPACE_BOX
+from clhbvs_ros.core.runtime import ControllerRuntime
+from clhbvs_ros.core.runtime_config import RuntimeConfig, WORKSPACE_BOX
 from clhbvs_ros.lib.paths import check_writable, resolve_config
 from clhbvs_ros.nodes import scene_views
 from clhbvs_ros.nodes.arm_parameters import hand_eye_rotation, ROBOT_PARAMETERS, robot_model
 from clhbvs_ros.nodes.params import ConfigError, vector_parameter
 from clhbvs_ros.vision.reference import load_reference, ReferenceError
 
-#: the runtime's defaults (core.runtime.RuntimeConfig): one definition
+#: the runtime's defaults (core.runtime_config.RuntimeConfig): one definition
 _RUNTIME = {f.name: f.default for f in dataclasses.fields(RuntimeConfig)}
 _GAINS = Gains()                # the paper's gains (Section IV), core.cl_hbvs.Gains
 PARAMETERS = {
