@@ -10,5 +10,11 @@ source "$ROOT/.venv/env.sh"
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 101 ))}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST      # nor with other machines
 cd "$ROOT"
+# One test worker per core, at most 4 (pytest-xdist), each on a ROS domain of its own
+# (test/conftest.py); a file's tests stay on one worker, so that its module fixtures run
+# once. CLHBVS_TEST_WORKERS=0 runs every test in this one process.
+WORKERS="${CLHBVS_TEST_WORKERS:-$(( $(nproc) < 4 ? $(nproc) : 4 ))}"
+XDIST=()
+[[ "$WORKERS" == 0 ]] || XDIST=(-n "$WORKERS" --dist loadfile)
 # pytest exits 5 when it collects nothing: that is a failure here too.
-exec python -m pytest -q -p no:cacheprovider "$@" test
+exec python -m pytest -q -p no:cacheprovider "${XDIST[@]}" "$@" test
