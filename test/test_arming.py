@@ -205,6 +205,15 @@ def test_safe_command_is_gravity_plus_damping_when_the_robot_does_not_add_gravit
     assert steps <= STEP + 1e-9
 
 
+def test_a_limiter_set_on_the_runtime_is_the_one_its_commands_pass_through():
+    """rt.limiter is the torque output's limiter (core.torque_output), not a copy: a test
+    or a caller that replaces it changes what limits the commands."""
+    rt = _pushing(arming="start", switch_ramp_s=0.0)
+    unlimited_rate = TorqueLimiter(dtau_max=np.full(7, 1e9))
+    rt.limiter = unlimited_rate
+    assert rt.output.limiter is unlimited_rate and rt.limiter is unlimited_rate
+
+
 def test_torque_scale_scales_the_servo_torque():
     outs = []
     for s in (1.0, 0.5):

@@ -320,7 +320,7 @@ calls = [0]
 def arm(req, res):
     calls[0] += 1
     res.success = calls[0] > refusals
-    res.message = "armed" if res.success else reason
+    res.message = "armed" if res.success else f"cannot arm: {reason}"   # core.arming
     print(f"arm call {calls[0]}: {res.message}", flush=True)
     if res.success:
         state.publish(String(data="armed"))
@@ -386,5 +386,6 @@ def test_sequence_retries_an_arm_refused_until_the_controller_has_its_inputs(
         assert events == ["waiting", "ready", "activated", "arming", "armed", "stop",
                           "disarming", "disarmed", "deactivated"], out
     else:
-        assert f"refused: {reason}" in out and events[-2:] == ["error", "deactivated"], out
+        assert f"refused: cannot arm: {reason}" in out, out
+        assert events[-2:] == ["error", "deactivated"], out
         assert "armed" not in events, out

@@ -129,6 +129,33 @@ def test_a_trial_stops_when_its_runs_so_far_cannot_win():
     assert stop_early([{"status": "error"}], loose, 9.0) == "infeasible"
 
 
+def test_a_trial_stopped_early_is_never_the_best():
+    """A stopped trial's value is a lower bound over the plants it ran: it is not chosen as
+    the best (a tie with the best, or a lower partial value), nor as the least violating
+    one while a complete trial exists."""
+    from clhbvs_ros.tuning.search import best_feasible, least_violation
+
+    class Trial:
+        def __init__(self, number, value, violations, complete=True):
+            self.number, self.value = number, value
+            self.user_attrs = {"constraints": violations, "complete_runs": complete}
+
+    class Study:
+        def __init__(self, trials):
+            self.trials = trials
+
+        def get_trials(self, deepcopy, states):
+            return self.trials
+    ok = [0.0] * 6
+    assert best_feasible(Study([Trial(0, 4.0, ok, complete=False),
+                                Trial(1, 4.0, ok)])).number == 1
+    assert best_feasible(Study([Trial(0, 1.0, ok, complete=False)])) is None
+    bad = [0.5] + [0.0] * 5
+    assert least_violation(Study([Trial(0, 1.0, [0.1] + [0.0] * 5, complete=False),
+                                  Trial(1, 2.0, bad)])).number == 1
+    assert least_violation(Study([Trial(0, 1.0, bad, complete=False)])).number == 0
+
+
 def test_hand_eye_error_moves_the_camera_not_the_controller(paper):
     from clhbvs_ros.core.offline_sim import OfflineSimulation
     exact = OfflineSimulation(paper, "cl")

@@ -84,7 +84,6 @@ class ControllerRuntime:
         self.law = law
         self.robot = robot
         self.references = references
-        self.limiter = limiter
         self.K_d = np.asarray(config.K_d, dtype=float)
         self.n = self.K_d.size
         self.buffer = JointStateBuffer(buffer_capacity, self.n)
@@ -136,6 +135,15 @@ class ControllerRuntime:
         return rt
 
     # -- the parts' state, read by the callers ------------------------------------------
+    @property
+    def limiter(self):
+        """The torque limiter the commands pass through (core.torque_output), or None."""
+        return self.output.limiter
+
+    @limiter.setter
+    def limiter(self, limiter):
+        self.output.limiter = limiter
+
     @property
     def state(self):
         """The arming state: DISARMED, ARMED, DISARMING or STOPPED (core.arming)."""

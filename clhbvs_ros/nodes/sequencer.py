@@ -137,7 +137,8 @@ class Sequencer:
             ok, message = self.request(self.arm, "arm")
             if ok:
                 return message
-            if not message.startswith(TRANSIENT_REFUSALS) or time.monotonic() > end \
+            reason = message.removeprefix("cannot arm: ")    # core.arming.Arming.arm
+            if not reason.startswith(TRANSIENT_REFUSALS) or time.monotonic() > end \
                     or stop():
                 raise SequenceError(f"arm: {self.arm.srv_name} refused: {message}")
             self.spin(stop, ARM_RETRY_S)

@@ -55,7 +55,8 @@ def write_report(path, cfg, sc, study, cache_runs, wall_s, command):
     base = next((t for t in done if t.user_attrs.get("baseline")), None)
     best = best_feasible(study)
     lim = cfg["limits"]
-    n_feasible = sum(all(c <= 0 for c in constraint_violations(t)) for t in done)
+    n_feasible = sum(all(c <= 0 for c in constraint_violations(t)) for t in done
+                     if t.user_attrs.get("complete_runs", True))    # every plant ran
     stopped = [t.user_attrs.get("stopped_early") for t in done]
     skipped = sum(t.user_attrs.get("runs_skipped", 0) for t in done)
     lines = [f"# Gain tuning: scenario {sc.name}, {cfg['plant']} plant", "",

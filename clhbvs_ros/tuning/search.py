@@ -132,18 +132,32 @@ class Progress:
         self.stream.flush()
 
 
-def best_feasible(study):
-    """Return the feasible finished trial of least value (None if there is none)."""
+def complete_trials(study):
+    """Return the finished trials whose every plant ran.
+
+    A trial stopped early (objective.stop_early) has lower bounds for figures: it is known
+    neither feasible nor best.
+    """
     optuna = quiet_optuna()
-    done = [t for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
-            if all(c <= 0.0 for c in constraint_violations(t))]
+    return [t for t in study.get_trials(deepcopy=False,
+                                        states=(optuna.trial.TrialState.COMPLETE,))
+            if t.user_attrs.get("complete_runs", True)]
+
+
+def best_feasible(study):
+    """Return the feasible trial of least value among the complete ones (None: none)."""
+    done = [t for t in complete_trials(study) if all(c <= 0.0 for c in constraint_violations(t))]
     return min(done, key=lambda t: (t.value, t.number)) if done else None
 
 
 def least_violation(study):
-    """Return the finished trial of least total constraint violation (then least value)."""
+    """Return the complete trial of least total constraint violation (then least value).
+
+    Among all finished trials when none is complete.
+    """
     optuna = quiet_optuna()
-    done = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    done = complete_trials(study) or study.get_trials(
+        deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
     return min(done, key=lambda t: (sum(max(0.0, c) for c in constraint_violations(t)), t.value))
 
 
