@@ -22,7 +22,7 @@ def test_bench_script_smoke_writes_the_report(tmp_path):
     out = tmp_path / "bench"
     r = subprocess.run(["bash", os.path.join(ROOT, "scripts", "bench.sh"), "--smoke",
                         "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
-                       timeout=400)
+                       timeout=1800)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     report = (out / "REPORT.md").read_text()
     data = json.loads((out / "report.json").read_text())

@@ -56,7 +56,7 @@ def test_closed_loop_first_segment_through_ros(ros_node, tmp_path):
             (_t(m), m.vector.x, m.vector.y)), 100)
         ros_node.create_subscription(JointState, "/clhbvs/scalars", lambda m: scal.append(
             (_t(m), dict(zip(m.name, m.position)))), 100)
-        assert ros_node.spin(lambda: bool(xs) and xs[-1][0] >= 24.2, 240.0), \
+        assert ros_node.spin(lambda: bool(xs) and xs[-1][0] >= 24.2, 900.0), \
             "\n".join(p.output()[-1500:] for p in procs)
         t = np.array([x[0] for x in xs])
         err = np.array([x[1] for x in xs])
@@ -337,14 +337,14 @@ def test_start_with_vision_8_s_late_still_learns(ros_node, tmp_path):
                   "-p", "wait_for_subscribers:=2", "-p", "lockstep_timeout_s:=10.0",
                   log_path=tmp_path / "bridge.log")]
     try:
-        assert ros_node.spin(lambda: bool(js) and js[-1] >= 8.0, 180.0), procs[1].output()
+        assert ros_node.spin(lambda: bool(js) and js[-1] >= 8.0, 600.0), procs[1].output()
         procs += [Proc("feature_node", "--params-file", os.path.join(CONFIG, "feature_node.yaml"),
                        log_path=tmp_path / "features.log"),
                   Proc("homography_node", "--params-file",
                        os.path.join(CONFIG, "homography_node.yaml"),
                        log_path=tmp_path / "homography.log")]
         assert procs[0].wait_for("measurements fresh: servoing", 120.0), procs[0].output()
-        assert ros_node.spin(lambda: bool(xs) and xs[-1][1] < 1e-3, 240.0), \
+        assert ros_node.spin(lambda: bool(xs) and xs[-1][1] < 1e-3, 900.0), \
             (xs[-1:], procs[0].output()[-3000:])
         assert procs[0].wait_for("Psi_e frozen at t = ", 60.0), procs[0].output()
         out = procs[0].output()

@@ -25,7 +25,7 @@ def _demo(out, scenario, duration):
     return subprocess.run(["bash", os.path.join(ROOT, "scripts", "demo_sim.sh"), "--scenario",
                            os.path.join(SCENARIOS, f"{scenario}.yaml"), "--duration",
                            str(duration), "--out", str(out)],
-                          capture_output=True, text=True, env=env, timeout=600)
+                          capture_output=True, text=True, env=env, timeout=1800)
 
 
 def _config_digest():

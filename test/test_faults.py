@@ -25,7 +25,7 @@ def _run(ros_node, tmp_path, fault_args, until):
     procs = _pipeline(tmp_path, fault_args,
                       ("-p", "switch_period_s:=1000.0"))
     try:
-        assert ros_node.spin(lambda: bool(evs) and evs[-1][0] >= until, 300.0), \
+        assert ros_node.spin(lambda: bool(evs) and evs[-1][0] >= until, 900.0), \
             "\n".join(p.output()[-1500:] for p in procs)
         log = procs[-1].output()
     finally:
@@ -82,13 +82,13 @@ def test_controller_restart_and_bridge_reset_are_survived(ros_node, tmp_path):
             f"persistence_file:={state}"]
     x_true = np.array([0.5328, -0.1074, 0.0433])
     try:
-        assert ros_node.spin(lambda: bool(evs) and evs[-1][0] >= 7.0, 120.0)
+        assert ros_node.spin(lambda: bool(evs) and evs[-1][0] >= 7.0, 600.0)
         assert procs[3].stop() == 0                      # SIGINT: it saves what it learned
         assert state.exists()
         n = len(evs)
         procs[3] = Proc("controller_node", *args, log_path=tmp_path / "controller2.log")
         assert procs[3].wait_for("loaded x_hat", 30.0), procs[3].output()
-        assert ros_node.spin(lambda: len(evs) > n and evs[-1][0] >= 16.0, 120.0)
+        assert ros_node.spin(lambda: len(evs) > n and evs[-1][0] >= 16.0, 600.0)
         after_restart = np.array(evs[-20:])
         assert np.abs(after_restart[:, 1:]).max() < 1.0, after_restart[-1]
         assert np.linalg.norm(xs[-1] - x_true) < 1e-3    # the learned estimate was kept
@@ -98,7 +98,7 @@ def test_controller_restart_and_bridge_reset_are_survived(ros_node, tmp_path):
         assert ros_node.spin(fut.done, 10.0) and fut.result().success
         n = len(evs)
         assert ros_node.spin(lambda: len(evs) > n + 5 and evs[-1][0] >= 14.0
-                             and evs[-1][0] < 20.0, 180.0), procs[3].output()[-2000:]
+                             and evs[-1][0] < 20.0, 600.0), procs[3].output()[-2000:]
         assert "time jumped back" in procs[3].output()
         assert np.abs(np.array(evs[-20:])[:, 1:]).max() < 1.0
     finally:

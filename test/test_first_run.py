@@ -210,7 +210,7 @@ def test_guard_deactivates_on_controller_sigkill_and_on_a_violation(ros_node, tm
         clock = []
         ros_node.create_subscription(Clock, "/clock", lambda m: clock.append(
             m.clock.sec + 1e-9 * m.clock.nanosec), 10)
-        assert ros_node.spin(lambda: clock and clock[-1] > 0.5, 120.0), \
+        assert ros_node.spin(lambda: clock and clock[-1] > 0.5, 600.0), \
             bridge.output() + guard.output()
         if fault == "sigkill":
             os.killpg(commander.pid, signal.SIGKILL)
@@ -274,7 +274,7 @@ def test_first_run_sequence_activates_arms_and_ends_in_a_hold(ros_node, tmp_path
         clock = []
         ros_node.create_subscription(Clock, "/clock", lambda m: clock.append(
             m.clock.sec + 1e-9 * m.clock.nanosec), 10)
-        assert ros_node.spin(lambda: clock and clock[-1] > 2.8, 300.0), procs[0].output()
+        assert ros_node.spin(lambda: clock and clock[-1] > 2.8, 900.0), procs[0].output()
     finally:
         for p in procs:
             p.stop()

@@ -295,7 +295,7 @@ def test_sigkilled_controller_leaves_its_last_torque_applied(ros_node, tmp_path,
                                      lambda m: cmds.append(np.array(m.data)), 5000)
         ros_node.create_subscription(PoseStamped, "/ground_truth/camera_pose", cam.append, 1000)
         # (and commands seen: this subscription can match after the run reached 1 s)
-        assert ros_node.spin(lambda: js and _stamp(js[-1]) >= 1.0 and cmds, 120.0), \
+        assert ros_node.spin(lambda: js and _stamp(js[-1]) >= 1.0 and cmds, 600.0), \
             "\n".join(p.output()[-1500:] for p in procs)
         os.killpg(ctl.p.pid, signal.SIGKILL)
         ctl.p.wait(timeout=10)

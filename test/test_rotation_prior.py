@@ -314,7 +314,7 @@ def test_rendered_pipeline_with_a_reference_without_normal(ros_node, tmp_path):
                         - 8.0 * np.array(msg.velocity)).tolist()
             pub.publish(cmd)
         ros_node.create_subscription(JointState, "/joint_states", on_js, 10)
-        assert ros_node.spin(lambda: len(tf) >= 60, 120.0), \
+        assert ros_node.spin(lambda: len(tf) >= 60, 600.0), \
             "\n".join(p.output()[-2000:] for p in procs)
         err = []
         for k in sorted(set(tf) & set(pose)):

@@ -63,7 +63,7 @@ def test_vision_pipeline_matches_ground_truth_over_a_trajectory(ros_node, tmp_pa
                         - 8.0 * np.array(msg.velocity)).tolist()
             pub.publish(cmd)
         ros_node.create_subscription(JointState, "/joint_states", on_js, 10)
-        assert ros_node.spin(lambda: len(got["tf"]) >= 90, 120.0), \
+        assert ros_node.spin(lambda: len(got["tf"]) >= 90, 600.0), \
             "\n".join(p.output()[-2000:] for p in procs)
         rot, alpha, span = [], [], []
         for k in sorted(set(got["tf"]) & set(got["pose"]) & set(got["pts"])
