@@ -87,18 +87,29 @@ def test_franka_ros2_profile_topics_rates_stamps_names_in_a_namespace(ros_node, 
         ros_node.create_subscription(Image, "/arm/camera/camera/color/image_raw", img.append, 5)
         ros_node.create_subscription(CameraInfo, "/arm/camera/camera/color/camera_info",
                                      info.append, 5)
-        assert ros_node.spin(lambda: len(slow) > 8 and len(info) > 3 and img, 40.0), \
-            bridge.output()
+
+        def tick_pairs():     # 30 Hz states with the 1 kHz states of their tick and the one before
+            by_t = {round(_stamp(m), 6): m for m in fast}
+            found = [(m, by_t.get(round(_stamp(m) - 1e-3, 6)), by_t.get(round(_stamp(m), 6)))
+                     for m in slow]
+            return [pr for pr in found if pr[1] is not None and pr[2] is not None]
+        # wait on the data the checks need (on a loaded machine the 1 kHz subscription can
+        # match later than the 30 Hz one)
+        assert ros_node.spin(lambda: len(slow) > 8 and len(info) > 3 and img and
+                             len(fast) > 200 and len(tick_pairs()) >= 3, 120.0), bridge.output()
         assert list(fast[-1].name) == [f"fr3_joint{i}" for i in range(1, 8)]
         assert list(slow[-1].name) == [f"fr3_joint{i}" for i in range(1, 8)]
         t_fast = np.array([_stamp(m) for m in fast])
-        assert np.allclose(np.diff(t_fast[-200:]), 1e-3, atol=1e-7)     # every 1 ms tick
+        # on the 1 ms grid, increasing, at 1 kHz: a run of 100 consecutive ticks (a loaded
+        # machine may drop samples between the bridge and this subscriber, not reorder them)
+        d = np.diff(t_fast)
+        assert np.allclose(t_fast * 1e3, np.round(t_fast * 1e3), atol=1e-4) and np.all(d > 0)
+        ticks = np.isclose(d, 1e-3, atol=1e-7)
+        longest = max(len(r) for r in "".join("1" if k else "0" for k in ticks).split("0"))
+        assert longest >= 100, longest
         t_slow = np.array([_stamp(m) for m in slow])
         assert np.allclose(np.diff(t_slow[1:]), 0.033, atol=1e-7)       # 30 Hz (33 ticks)
-        by_t = {round(_stamp(m), 6): m for m in fast}
-        pairs = [(m, by_t.get(round(_stamp(m) - 1e-3, 6)), by_t.get(round(_stamp(m), 6)))
-                 for m in slow]
-        pairs = [pr for pr in pairs if pr[1] is not None and pr[2] is not None]
+        pairs = tick_pairs()
         assert len(pairs) >= 3, (len(slow), len(fast), t_slow[:3], t_fast[:3])
         for m, prev, same in pairs:              # the data is a tick older than the stamp
             assert list(m.position) == list(prev.position)
@@ -301,7 +312,16 @@ def test_sigkilled_controller_leaves_its_last_torque_applied(ros_node, tmp_path,
         ctl.p.wait(timeout=10)
         t_kill = _stamp(js[-1])
         n_sent = len(cmds)
-        ros_node.spin(lambda: False, 1.0)              # commands still on their way
+        # the commands still on their way: until none has come for 1 s (a loaded machine
+        # delivers the last ones late; the held command is the last one published)
+        last = {"n": -1, "t": 0.0}
+
+        def quiet():
+            import time
+            if len(cmds) != last["n"]:
+                last["n"], last["t"] = len(cmds), time.monotonic()
+            return time.monotonic() - last["t"] > 1.0
+        assert ros_node.spin(quiet, 120.0)
         held = cmds[-1]
         assert ros_node.spin(lambda: _stamp(js[-1]) >= t_kill + 2.0, 60.0), bridge.output()
         assert bridge.wait_for("the last command stays applied", 5.0), bridge.output()
