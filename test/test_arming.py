@@ -225,3 +225,26 @@ def test_torque_scale_scales_the_servo_torque():
         outs.append(rt.commands[-1])
     assert np.abs(outs[0]).max() > 0.1
     assert np.allclose(outs[1], 0.5 * outs[0], rtol=1e-9, atol=1e-12)
+
+
+def test_the_refusals_that_pass_on_their_own_are_the_runtime_s_own():
+    """core.arming.refusal_passes (the arming sequence retries on it) is true for arm()'s
+    refusals before the first joint state, CameraInfo and measurement, false once the
+    refusal cannot pass (stopped) and for a reason that is not the runtime's."""
+    from clhbvs_ros.core.arming import refusal_passes
+    rt = make(arming="service")
+    seen = []
+    ok, msg = rt.arm()
+    seen.append(msg)                                          # no joint state yet
+    tick(rt, 0.0)
+    ok, msg = rt.arm()
+    seen.append(msg)                                          # no CameraInfo yet
+    rt.camera_info(K, 640, 480)
+    ok, msg = rt.arm()
+    seen.append(msg)                                          # no measurement yet
+    assert not ok and len(set(seen)) == 3, seen
+    assert all(refusal_passes(m) for m in seen), seen
+    rt.stop("test")
+    ok, msg = rt.arm()
+    assert not ok and not refusal_passes(msg), msg
+    assert not refusal_passes("no measurement yet")           # not an arm refusal

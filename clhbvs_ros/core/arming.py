@@ -16,6 +16,18 @@ a measurement is due, once (a disarm is not undone); ``service`` disarmed until
 
 #: states of :attr:`Arming.state`
 DISARMED, ARMED, DISARMING, STOPPED = "disarmed", "armed", "disarming", "stopped"
+#: The start of every refusal of :meth:`Arming.arm`.
+REFUSED = "cannot arm: "
+#: The reasons of ControllerRuntime.why_not_ready that pass on their own: an input not
+#: received yet, a time jump not confirmed yet.
+NOT_READY_YET = ("no joint state yet", "the joint-state time jumped", "no CameraInfo yet",
+                 "no measurement yet")
+
+
+def refusal_passes(message):
+    """Return True when an arm refusal (``message``) passes on its own (NOT_READY_YET)."""
+    return message.startswith(REFUSED) and \
+        message.removeprefix(REFUSED).startswith(NOT_READY_YET)
 
 
 class Arming:
@@ -64,12 +76,12 @@ class Arming:
         if self.state == ARMED:
             return True, "already armed"
         if self.state == STOPPED:
-            return False, f"cannot arm: the controller is stopped ({self.reason})"
+            return False, f"{REFUSED}the controller is stopped ({self.reason})"
         if self.state == DISARMING:
-            return False, "cannot arm: disarming (the torque is ramping down); arm once disarmed"
+            return False, f"{REFUSED}disarming (the torque is ramping down); arm once disarmed"
         why = why_not_ready()
         if why is not None:
-            return False, f"cannot arm: {why}"
+            return False, f"{REFUSED}{why}"
         self.pending = True
         self.set(ARMED, reason)
         return True, f"armed: servoing to {active_reference()!r}, the command ramps up " \

@@ -31,12 +31,9 @@ import signal
 import sys
 import time
 
+from clhbvs_ros.core.arming import refusal_passes
+
 SERVICE_WAIT_S = 10.0
-# controller_node's refusals (core.runtime.ControllerRuntime.why_not_ready) that pass on
-# their own: the sequence saw a measurement on homography/points, but controller_node may
-# not have received it yet (each subscriber is matched and served on its own).
-TRANSIENT_REFUSALS = ("no measurement yet", "no joint state yet", "no CameraInfo yet",
-                      "the joint-state time jumped")
 ARM_RETRY_S = 0.1
 
 
@@ -129,7 +126,8 @@ class Sequencer:
         """Arm controller_node; return its message or raise SequenceError.
 
         Retried every ARM_RETRY_S while controller_node refuses for a reason that passes on
-        its own (TRANSIENT_REFUSALS), for at most budget_s [s wall]; the error names the
+        its own (core.arming.refusal_passes: the sequence's subscriber can see a measurement
+        before controller_node's does), for at most budget_s [s wall]; the error names the
         last refusal.
         """
         end = time.monotonic() + budget_s
@@ -137,9 +135,7 @@ class Sequencer:
             ok, message = self.request(self.arm, "arm")
             if ok:
                 return message
-            reason = message.removeprefix("cannot arm: ")    # core.arming.Arming.arm
-            if not reason.startswith(TRANSIENT_REFUSALS) or time.monotonic() > end \
-                    or stop():
+            if not refusal_passes(message) or time.monotonic() > end or stop():
                 raise SequenceError(f"arm: {self.arm.srv_name} refused: {message}")
             self.spin(stop, ARM_RETRY_S)
 
